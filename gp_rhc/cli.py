@@ -1,0 +1,71 @@
+"""The ``gp-rhc`` command."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gp_rhc.envs import TASKS, make
+
+
+def _fmt(value: float | None) -> str:
+    return "unknown" if value is None else f"{value:.4g}"
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    """List the registered tasks with their dimensions and constants."""
+    header = f"{'task':<11} {'p':>2} {'q':>2} {'qbar':>4} {'H':>4} {'noise':>6} {'b':>6}"
+    print(header + f" {'L_f':>8} {'L_r':>8} {'L_u':>8}")
+    for name in TASKS:
+        t = make(name)
+        print(
+            f"{name:<11} {t.state_dim:>2} {t.action_dim:>2} {t.adversary_dim:>4} "
+            f"{t.horizon:>4} {t.noise_std:>6.3g} {t.b:>6.4g} "
+            f"{_fmt(t.L_f):>8} {_fmt(t.L_r):>8} {_fmt(t.L_u):>8}"
+        )
+    if args.verbose:
+        for name in TASKS:
+            print(f"\n{name}:")
+            for k, v in make(name).lipschitz.items():
+                print(f"  L_{k} = {_fmt(v.value)}  ({v.method})")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Run the environment demo and say where its results are."""
+    from gp_rhc.demo import run_demo
+
+    rows = run_demo(args.out, n=args.n, seed=args.seed)
+    print(f"{'task':<11} {'agent':<5} {'adversary':<9} {'J_r':>16} {'J_u':>16} {'b':>6}")
+    for r in rows:
+        print(
+            f"{r['task']:<11} {r['agent']:<5} {r['adversary']:<9} "
+            f"{r['J_r']:>8.3f} +- {r['J_r_se']:<5.3f} {r['J_u']:>8.3f} +- {r['J_u_se']:<5.3f} "
+            f"{r['b']:>6.4g}"
+        )
+    out = Path(args.out)
+    print(f"\nresults: {out / 'summary.csv'}\nfigure:  {out / 'figures' / 'demo_trajectories.png'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("envs", help="list the tasks, their dimensions and Lipschitz constants")
+    p.add_argument("-v", "--verbose", action="store_true", help="say how each constant was found")
+    p.set_defaults(func=cmd_envs)
+    p = sub.add_parser("demo", help="roll out every task under fixed policies; write a table and a figure")
+    p.add_argument("--out", type=Path, default=Path("results/demo"))
+    p.add_argument("--n", type=int, default=32, help="episodes per policy pair")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

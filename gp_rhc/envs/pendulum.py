@@ -1,0 +1,130 @@
+"""Gymnasium Pendulum-v1 as a two-player task, in two variants.
+
+Dynamics (Gymnasium's constants and update order, g = 10, m = l = 1, dt = 0.05, max
+torque 2, max speed 8), then the adversary's perturbation as in the paper's code:
+
+    thdot' = clip(thdot + (3g/(2l) sin th + 3/(m l^2) a) dt, -8, 8)
+    th'    = th + thdot' dt
+    (th', thdot') += adversary_scale * (fx, fy),   (fx, fy) = abar in [-1, 1]^2
+
+The state is (theta, thetadot) with theta unwrapped (as Gymnasium keeps it), so f is
+Lipschitz; theta = 0 is upright. Per-step reward is Gymnasium's cost rescaled to [0, 1]:
+r = clip(1 - c / c_max, 0, 1), c = wrap(th)^2 + 0.1 thdot^2 + 0.001 a^2, with c_max the
+largest cost a reachable state can have (|thdot| <= 8 + adversary_scale).
+
+Variants:
+
+- ``swingup`` (default, the theory's setting): fixed s0 = (pi, 0), hanging down, H = 100,
+  utility = sigmoid((cos th - 0.7) / 0.05), the paper's "height above 0.7" made Lipschitz.
+- ``paper_code``: the setting of the paper's published code (see
+  ``../shared/anchors/seed-code-results/README.md``): random start as Gymnasium draws it
+  (th ~ U[-pi, pi], thdot ~ U[-1, 1]), H = 200, no process noise, per-step cost
+  1[|wrap(th)| > 0.5] (utility 1 - cost, not Lipschitz) with budget 60, so b = 140.
+  Its logged reward 20 * sum(-c / 50) and cost are recovered by :meth:`logged_reward` and
+  :meth:`logged_cost`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from gp_rhc.envs.base import Lipschitz, Task, Trajectory
+from gp_rhc.envs.shapes import ramp, ramp_lipschitz
+from gp_rhc.validation import require_float
+
+G, M, L, DT, MAX_TORQUE, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 2.0, 8.0
+VARIANTS = ("swingup", "paper_code")
+
+
+def angle_normalize(x: torch.Tensor) -> torch.Tensor:
+    """Wrap an angle into [-pi, pi), as Gymnasium's ``angle_normalize``."""
+    return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
+
+
+def gymnasium_cost(th: torch.Tensor, thdot: torch.Tensor, torque: torch.Tensor) -> torch.Tensor:
+    """Gymnasium Pendulum-v1's per-step cost (its reward is minus this)."""
+    return angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * torque**2
+
+
+class PendulumTask(Task):
+    """Pendulum swing-up against an adversary perturbing angle and angular velocity."""
+
+    name = "pendulum"
+
+    def __init__(
+        self,
+        variant: str = "swingup",
+        horizon: int | None = None,
+        noise_std: float | None = None,
+        b: float | None = None,
+        adversary_scale: float = 0.05,
+        height_threshold: float = 0.7,
+        utility_temperature: float = 0.05,
+        cost_angle: float = 0.5,
+    ) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"`variant` must be one of {VARIANTS}, got {variant!r}")
+        self.variant = variant
+        paper = variant == "paper_code"
+        self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
+        self.height_threshold = require_float("height_threshold", height_threshold, -1.0, 1.0)
+        self.utility_temperature = require_float(
+            "utility_temperature", utility_temperature, low=0.0, low_open=True
+        )
+        self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
+        speed = MAX_SPEED + self.adversary_scale
+        self.c_max = math.pi**2 + 0.1 * speed**2 + 0.001 * MAX_TORQUE**2
+        horizon = (200 if paper else 100) if horizon is None else horizon
+        self._setup(
+            state_low=[-2 * math.pi, -speed],
+            state_high=[2 * math.pi, speed],
+            action_low=[-MAX_TORQUE],
+            action_high=[MAX_TORQUE],
+            adversary_low=[-1.0, -1.0],
+            adversary_high=[1.0, 1.0],
+            s0=[0.0, 0.0] if paper else [math.pi, 0.0],
+            init_low=[-math.pi, -1.0] if paper else None,
+            init_high=[math.pi, 1.0] if paper else None,
+            horizon=horizon,
+            noise_std=(0.0 if paper else 0.005) if noise_std is None else noise_std,
+            b=(horizon - 60.0 if paper else 0.3 * horizon) if b is None else b,
+        )
+        # ||grad c||^2 = 4 A + 0.4 B + 0.004 C with A = wrap^2 <= pi^2, B = 0.1 thdot^2,
+        # C = 0.001 a^2 and A + B + C <= c_max where r > 0: the maximum puts A = pi^2.
+        grad_c = math.sqrt(4 * math.pi**2 + 0.4 * (self.c_max - math.pi**2))
+        self.lipschitz = {
+            "f": self.estimate_lipschitz("f"),
+            "r": Lipschitz(grad_c / self.c_max, "exact: max ||grad c|| on {c <= c_max} / c_max"),
+            "u": Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
+            if paper
+            else Lipschitz(ramp_lipschitz(self.utility_temperature),
+                           "bound: |d cos| <= 1 times 1 / (4 utility_temperature)"),
+        }
+
+    def _f(self, s, a, abar):
+        th, thdot = s[..., 0], s[..., 1]
+        torque = a[..., 0]
+        newthdot = thdot + (3 * G / (2 * L) * torch.sin(th) + 3.0 / (M * L**2) * torque) * DT
+        newthdot = torch.clamp(newthdot, -MAX_SPEED, MAX_SPEED)
+        newth = th + newthdot * DT
+        return torch.stack([newth, newthdot], -1) + self.adversary_scale * abar
+
+    def _r(self, s, a, abar):
+        c = gymnasium_cost(s[..., 0], s[..., 1], a[..., 0])
+        return torch.clamp(1.0 - c / self.c_max, 0.0, 1.0)
+
+    def _u(self, s, a, abar):
+        if self.variant == "paper_code":
+            return (angle_normalize(s[..., 0]).abs() <= self.cost_angle).to(s.dtype)
+        return ramp(torch.cos(s[..., 0]), self.height_threshold, self.utility_temperature)
+
+    def logged_reward(self, trajectory: Trajectory) -> torch.Tensor:
+        """The paper code's logged episode reward, 20 * sum_h (-c_h / 50), from our r in [0, 1]."""
+        cost = self.c_max * (1.0 - trajectory.rewards)
+        return -0.4 * cost.sum(-1)
+
+    def logged_cost(self, trajectory: Trajectory) -> torch.Tensor:
+        """The paper code's logged episode cost, the count of steps with |theta| > 0.5."""
+        return (1.0 - trajectory.utilities).sum(-1)

@@ -1,0 +1,106 @@
+"""Checks at the library's boundary: every error names the argument and the fix."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+
+#: Actions may exceed their box by this much (float rounding of a squashed policy).
+BOX_TOLERANCE = 1e-9
+
+
+def require_int(name: str, value: object, minimum: int = 1) -> int:
+    """Return ``value`` as an int, or raise naming ``name`` if it is not an int >= minimum."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"`{name}` must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def require_float(
+    name: str,
+    value: object,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float in [low, high] (or (low, high] if ``low_open``)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"`{name}` must be a real number, got {value!r}")
+    x = float(value)
+    below = x <= low if low_open else x < low
+    if not math.isfinite(x) or below or x > high:
+        bracket = "(" if low_open else "["
+        raise ValueError(f"`{name}` must be a finite number in {bracket}{low}, {high}], got {value!r}")
+    return x
+
+
+def as_vector(name: str, value: object, dim: int) -> torch.Tensor:
+    """Convert ``value`` to a finite float64 vector of length ``dim``."""
+    t = torch.as_tensor(value, dtype=torch.float64).reshape(-1).clone()
+    if t.numel() != dim:
+        raise ValueError(f"`{name}` must have {dim} entries, got {t.numel()} ({value!r})")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"`{name}` must be finite, got {value!r}")
+    return t
+
+
+def as_matrix(name: str, value: object, rows: int, cols: int) -> torch.Tensor:
+    """Convert ``value`` to a finite float64 matrix of shape (rows, cols)."""
+    t = torch.as_tensor(value, dtype=torch.float64).clone()
+    if t.shape != (rows, cols):
+        raise ValueError(f"`{name}` must have shape ({rows}, {cols}), got {tuple(t.shape)}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"`{name}` must be finite, got {value!r}")
+    return t
+
+
+def check_batch(where: str, name: str, x: object, dim: int) -> torch.Tensor:
+    """Check that ``x`` is a finite floating tensor of shape [..., dim]."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{where}: `{name}` must be a torch.Tensor, got {type(x).__name__}")
+    if not x.is_floating_point():
+        raise TypeError(f"{where}: `{name}` must be a floating tensor, got dtype {x.dtype}")
+    if x.dim() == 0 or x.shape[-1] != dim:
+        raise ValueError(
+            f"{where}: `{name}` must have shape [..., {dim}], got {tuple(x.shape)}"
+        )
+    bad = ~torch.isfinite(x)
+    if bad.any():
+        raise ValueError(
+            f"{where}: `{name}` has {int(bad.sum())} non-finite entries (NaN or inf); "
+            "states and actions must be finite"
+        )
+    return x
+
+
+def check_in_box(
+    where: str, name: str, x: torch.Tensor, low: torch.Tensor, high: torch.Tensor
+) -> None:
+    """Reject values outside [low, high] (beyond BOX_TOLERANCE).
+
+    Tasks reject rather than clip: clipping would hide a planner that leaves the box
+    and would zero its gradients. Policies in this library are squashed into the box.
+    """
+    low = low.to(x)
+    high = high.to(x)
+    excess = torch.maximum(low - x, x - high).max()
+    if excess > BOX_TOLERANCE:
+        raise ValueError(
+            f"{where}: `{name}` leaves its box [{_fmt(low)}, {_fmt(high)}] by {float(excess):.3g}; "
+            "squash or clip the policy output into the box"
+        )
+
+
+def broadcast_batch(where: str, named: Sequence[tuple[str, torch.Tensor]]) -> torch.Size:
+    """The common batch shape of tensors [..., d_i], or an error naming the shapes."""
+    try:
+        return torch.broadcast_shapes(*(x.shape[:-1] for _, x in named))
+    except RuntimeError:
+        shapes = ", ".join(f"{n}: {tuple(x.shape)}" for n, x in named)
+        raise ValueError(f"{where}: batch shapes do not broadcast ({shapes})") from None
+
+
+def _fmt(t: torch.Tensor) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in t.tolist()) + "]"
