@@ -54,7 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("envs", help="list the tasks, their dimensions and Lipschitz constants")
     p.add_argument("-v", "--verbose", action="store_true", help="say how each constant was found")
     p.set_defaults(func=cmd_envs)
-    p = sub.add_parser("demo", help="roll out every task under fixed policies; write a table and a figure")
+    p = sub.add_parser(
+        "demo", help="roll out every task under fixed policies; write a table and a figure"
+    )
     p.add_argument("--out", type=Path, default=Path("results/demo"))
     p.add_argument("--n", type=int, default=32, help="episodes per policy pair")
     p.add_argument("--seed", type=int, default=0)

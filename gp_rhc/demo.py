@@ -42,12 +42,19 @@ def run_demo(out: Path, n: int = 32, seed: int = 0) -> list[dict]:
                 gen = torch.Generator().manual_seed(seed)
                 traj = task.rollout(agent, adversary, n=n, generator=gen)
                 se = n**-0.5
-                rows.append({
-                    "task": name, "agent": agent_name, "adversary": adv_name,
-                    "J_r": float(traj.J_r.mean()), "J_r_se": float(traj.J_r.std() * se),
-                    "J_u": float(traj.J_u.mean()), "J_u_se": float(traj.J_u.std() * se),
-                    "b": task.b, "H": task.horizon,
-                })
+                rows.append(
+                    {
+                        "task": name,
+                        "agent": agent_name,
+                        "adversary": adv_name,
+                        "J_r": float(traj.J_r.mean()),
+                        "J_r_se": float(traj.J_r.std() * se),
+                        "J_u": float(traj.J_u.mean()),
+                        "J_u_se": float(traj.J_u.std() * se),
+                        "b": task.b,
+                        "H": task.horizon,
+                    }
+                )
                 if agent_name == "half":
                     curves[(name, adv_name)] = traj.states[..., 0].mean(0)
     with open(out / "summary.csv", "w", newline="") as fh:

@@ -32,7 +32,9 @@ def require_float(
     below = x <= low if low_open else x < low
     if not math.isfinite(x) or below or x > high:
         bracket = "(" if low_open else "["
-        raise ValueError(f"`{name}` must be a finite number in {bracket}{low}, {high}], got {value!r}")
+        raise ValueError(
+            f"`{name}` must be a finite number in {bracket}{low}, {high}], got {value!r}"
+        )
     return x
 
 
@@ -63,9 +65,7 @@ def check_batch(where: str, name: str, x: object, dim: int) -> torch.Tensor:
     if not x.is_floating_point():
         raise TypeError(f"{where}: `{name}` must be a floating tensor, got dtype {x.dtype}")
     if x.dim() == 0 or x.shape[-1] != dim:
-        raise ValueError(
-            f"{where}: `{name}` must have shape [..., {dim}], got {tuple(x.shape)}"
-        )
+        raise ValueError(f"{where}: `{name}` must have shape [..., {dim}], got {tuple(x.shape)}")
     bad = ~torch.isfinite(x)
     if bad.any():
         raise ValueError(

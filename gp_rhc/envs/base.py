@@ -184,7 +184,7 @@ class Task:
         generator: torch.Generator | None = None,
         s0: torch.Tensor | None = None,
     ) -> Trajectory:
-        """Sample n true episodes of ``horizon`` steps with a_h = policy(s_h), abar_h = adversary(s_h).
+        """Sample n true episodes of H steps, a_h = policy(s_h) and abar_h = adversary(s_h).
 
         ``s0`` ([n, p] or [p]) overrides the task's initial state; by default the
         episodes start from :meth:`initial_state`. The rollout is differentiable in the
@@ -259,12 +259,14 @@ class Task:
         fn = {"f": self._f, "r": self._r, "u": self._u}[which]
         g = torch.Generator().manual_seed(seed)
         low, high = self.input_low, self.input_high
-        z = (low + torch.rand(n, low.numel(), generator=g, dtype=torch.float64) * (high - low))
+        z = low + torch.rand(n, low.numel(), generator=g, dtype=torch.float64) * (high - low)
         z.requires_grad_(True)
         out = fn(*self.split(z))
         out = out.reshape(n, -1)
-        rows = [torch.autograd.grad(out[:, j].sum(), z, retain_graph=True)[0]
-                for j in range(out.shape[1])]
+        rows = [
+            torch.autograd.grad(out[:, j].sum(), z, retain_graph=True)[0]
+            for j in range(out.shape[1])
+        ]
         jac = torch.stack(rows, 1)  # [n, m, d]
         peak = float(torch.linalg.matrix_norm(jac, ord=2).max())
         return Lipschitz(
@@ -285,6 +287,7 @@ class Task:
             "b": self.b,
             "s0": self.s0.tolist(),
             "random_start": bool((self.init_high > self.init_low).any()),
-            "lipschitz": {k: {"value": v.value, "method": v.method}
-                          for k, v in self.lipschitz.items()},
+            "lipschitz": {
+                k: {"value": v.value, "method": v.method} for k, v in self.lipschitz.items()
+            },
         }

@@ -70,8 +70,12 @@ class CartPoleTask(Task):
         )
         xacc = temp - POLEMASS_LENGTH * thetaacc * costheta / TOTAL_MASS
         nxt = torch.stack(
-            [x + TAU * x_dot, x_dot + TAU * xacc, theta + TAU * theta_dot,
-             theta_dot + TAU * thetaacc],
+            [
+                x + TAU * x_dot,
+                x_dot + TAU * xacc,
+                theta + TAU * theta_dot,
+                theta_dot + TAU * thetaacc,
+            ],
             -1,
         )
         push = torch.stack(

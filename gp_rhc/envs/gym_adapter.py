@@ -16,6 +16,8 @@ from gymnasium import spaces
 
 from gp_rhc.envs.base import Task
 
+OBSERVATION_BOUND = 1e9
+
 
 def _box(low: torch.Tensor, high: torch.Tensor) -> spaces.Box:
     return spaces.Box(low.numpy(), high.numpy(), dtype=np.float64)
@@ -31,12 +33,12 @@ class TaskEnv(gymnasium.Env):
             raise TypeError(f"`task` must be a gp_rhc Task, got {type(task).__name__}")
         self.task = task
         self.action_space = spaces.Tuple(
-            (_box(task.action_low, task.action_high),
-             _box(task.adversary_low, task.adversary_high))
+            (_box(task.action_low, task.action_high), _box(task.adversary_low, task.adversary_high))
         )
-        # States may leave the operating box (noise, unwrapped angles): no hard bounds.
-        inf = np.full(task.state_dim, np.inf)
-        self.observation_space = spaces.Box(-inf, inf, dtype=np.float64)
+        # States may leave the operating box (noise, unwrapped angles); the observation
+        # space is a wide finite box, since Gymnasium's checker flags infinite bounds.
+        wide = np.full(task.state_dim, OBSERVATION_BOUND)
+        self.observation_space = spaces.Box(-wide, wide, dtype=np.float64)
         self._state: torch.Tensor | None = None
         self._h = 0
 

@@ -68,8 +68,10 @@ class LaneMergeTask(Task):
         self.lipschitz = {
             "f": Lipschitz(L_f, "bound: ||[[1, dt], [0, 1]]||_2 sqrt(1 + (dt a_max)^2)"),
             "r": Lipschitz(math.hypot(0.8 / self.v_max, 0.4), "exact: ||(0.8 / v_max, 0.4)||"),
-            "u": Lipschitz(math.sqrt(2) * ramp_lipschitz(self.headway_temperature),
-                           "exact: sqrt(2) / (4 headway_temperature)"),
+            "u": Lipschitz(
+                math.sqrt(2) * ramp_lipschitz(self.headway_temperature),
+                "exact: sqrt(2) / (4 headway_temperature)",
+            ),
         }
 
     def _f(self, s, a, abar):

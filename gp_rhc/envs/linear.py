@@ -11,6 +11,13 @@ from gp_rhc.validation import as_matrix, as_vector, require_float
 _DT = 0.1
 
 
+def _shape(name: str, value) -> tuple[int, int]:
+    shape = torch.as_tensor(value, dtype=torch.float64).shape
+    if len(shape) != 2 or 0 in shape:
+        raise ValueError(f"`{name}` must be a non-empty matrix (a list of rows), got {value!r}")
+    return shape[0], shape[1]
+
+
 class LinearTask(Task):
     """s' = A s + B a + D abar + w, with a in [-1, 1]^q and abar in [-1, 1]^qbar.
 
@@ -38,18 +45,18 @@ class LinearTask(Task):
         b: float = 24.0,
         state_bound: float = 2.0,
     ) -> None:
-        A_t = torch.as_tensor(A, dtype=torch.float64)
-        p = A_t.shape[0] if A_t.dim() == 2 else 0
+        p = _shape("A", A)[0]
         self.A = as_matrix("A", A, p, p)
-        q = torch.as_tensor(B, dtype=torch.float64).reshape(p, -1).shape[1]
-        qbar = torch.as_tensor(D, dtype=torch.float64).reshape(p, -1).shape[1]
-        self.B = as_matrix("B", B, p, q)
-        self.D = as_matrix("D", D, p, qbar)
+        self.B = as_matrix("B", B, p, _shape("B", B)[1])
+        self.D = as_matrix("D", D, p, _shape("D", D)[1])
+        q, qbar = self.B.shape[1], self.D.shape[1]
         self.goal = as_vector("goal", goal, p)
         self.reward_width = require_float("reward_width", reward_width, low=0.0, low_open=True)
         self.utility_width = require_float("utility_width", utility_width, low=0.0, low_open=True)
         if not -p <= utility_index < p:
-            raise ValueError(f"`utility_index` must index a state component (< {p}), got {utility_index}")
+            raise ValueError(
+                f"`utility_index` must index a state component (< {p}), got {utility_index}"
+            )
         self.utility_index = utility_index % p
         bound = require_float("state_bound", state_bound, low=0.0, low_open=True)
         self._setup(
@@ -126,10 +133,12 @@ class MisalignedTask(LinearTask):
         )
         self.lipschitz = {
             "f": self.lipschitz["f"],
-            "r": Lipschitz(ramp_lipschitz(self.progress_temperature),
-                           "exact: 1 / (4 progress_temperature)"),
-            "u": Lipschitz(ramp_lipschitz(self.limit_temperature),
-                           "exact: 1 / (4 limit_temperature)"),
+            "r": Lipschitz(
+                ramp_lipschitz(self.progress_temperature), "exact: 1 / (4 progress_temperature)"
+            ),
+            "u": Lipschitz(
+                ramp_lipschitz(self.limit_temperature), "exact: 1 / (4 limit_temperature)"
+            ),
         }
 
     def _r(self, s, a, abar):

@@ -99,8 +99,10 @@ class PendulumTask(Task):
             "r": Lipschitz(grad_c / self.c_max, "exact: max ||grad c|| on {c <= c_max} / c_max"),
             "u": Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
             if paper
-            else Lipschitz(ramp_lipschitz(self.utility_temperature),
-                           "bound: |d cos| <= 1 times 1 / (4 utility_temperature)"),
+            else Lipschitz(
+                ramp_lipschitz(self.utility_temperature),
+                "bound: |d cos| <= 1 times 1 / (4 utility_temperature)",
+            ),
         }
 
     def _f(self, s, a, abar):

@@ -77,9 +77,11 @@ class RKHSWorldTask(Task):
         # for a unit direction u; the Frobenius norm bounds the Jacobian of g.
         grad_g = math.sqrt(p) * self.B * math.sqrt(self.outputscale) / self.lengthscale
         self.lipschitz = {
-            "f": Lipschitz(1.0 - self.mean_decay + grad_g,
-                           "bound: (1 - mean_decay) + sqrt(p) B sqrt(outputscale) / lengthscale "
-                           "(reproducing property of kernel derivatives)"),
+            "f": Lipschitz(
+                1.0 - self.mean_decay + grad_g,
+                "bound: (1 - mean_decay) + sqrt(p) B sqrt(outputscale) / lengthscale "
+                "(reproducing property of kernel derivatives)",
+            ),
             "r": Lipschitz(bump_lipschitz(self.reward_width), "exact: e^{-1/2} / reward_width"),
             "u": Lipschitz(bump_lipschitz(self.utility_width), "exact: e^{-1/2} / utility_width"),
         }
@@ -90,7 +92,10 @@ class RKHSWorldTask(Task):
         return self.state_dim + self.action_dim + self.adversary_dim
 
     def kernel(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """The true kernel matrix k(x_i, y_j) = outputscale exp(-||x_i - y_j||^2 / 2 l^2)."""
+        """The true kernel matrix k(x_i, y_j) = outputscale exp(-||x_i - y_j||^2 / 2 l^2).
+
+        ``x`` is [..., n, d] and ``y`` [..., m, d]; the result is [..., n, m].
+        """
         d2 = (x.unsqueeze(-2) - y.unsqueeze(-3)).pow(2).sum(-1)
         return self.outputscale * torch.exp(-0.5 * d2 / self.lengthscale**2)
 
@@ -114,7 +119,9 @@ class RKHSWorldTask(Task):
 
     def difference(self, z: torch.Tensor) -> torch.Tensor:
         """The RKHS part g(z) = sum_i alpha_i k(z, c_i) of the state difference, [..., p]."""
-        return self.kernel(z, self.centers.to(z)) @ self.alpha.to(z)
+        d2 = (z.unsqueeze(-2) - self.centers.to(z)).pow(2).sum(-1)  # [..., m]
+        k = self.outputscale * torch.exp(-0.5 * d2 / self.lengthscale**2)
+        return k @ self.alpha.to(z)
 
     @property
     def rkhs_norms(self) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Smooth [0, 1]-valued building blocks for rewards and utilities, with their Lipschitz constants."""
+"""Smooth [0, 1]-valued pieces of rewards and utilities, with their Lipschitz constants."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def bump_lipschitz(width: float) -> float:
 
 
 def ramp(x: torch.Tensor, threshold: float, temperature: float) -> torch.Tensor:
-    """Logistic step sigmoid((x - threshold) / temperature): a Lipschitz version of 1[x > threshold]."""
+    """sigmoid((x - threshold) / temperature): a Lipschitz version of 1[x > threshold]."""
     return torch.sigmoid((x - threshold) / temperature)
 
 

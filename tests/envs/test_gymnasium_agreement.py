@@ -1,0 +1,85 @@
+"""Pendulum and CartPole agree with Gymnasium's own step (zero adversary)."""
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+from gp_rhc.envs import make
+from gp_rhc.envs.pendulum import gymnasium_cost
+
+from .helpers import constant
+
+ZERO2 = torch.zeros(2)
+
+
+def test_pendulum_step_matches_gymnasium():
+    task = make("pendulum")
+    env = gymnasium.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    worst_state = worst_reward = 0.0
+    for _ in range(500):
+        s = np.array([rng.uniform(-3 * math.pi, 3 * math.pi), rng.uniform(-8, 8)])
+        u = rng.uniform(-2, 2, size=1)
+        env.state = s.copy()
+        _, gym_reward, *_ = env.step(u)
+        ours = task.dynamics(torch.tensor(s), torch.tensor(u), ZERO2)
+        worst_state = max(worst_state, float(np.abs(ours.numpy() - env.state).max()))
+        # our reward is Gymnasium's, rescaled: r = 1 - c / c_max
+        r = task.reward(torch.tensor(s), torch.tensor(u), ZERO2)
+        worst_reward = max(worst_reward, abs(-task.c_max * (1 - float(r)) - gym_reward))
+    assert worst_state < 1e-6
+    assert worst_reward < 1e-6
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_cartpole_step_matches_gymnasium(continuous):
+    task = make("cartpole")
+    env = gymnasium.make("CartPole-v1").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(500):
+        s = rng.uniform([-2.4, -3, -0.4, -3], [2.4, 3, 0.4, 3])
+        a = rng.uniform(-1, 1) if continuous else rng.choice([-1.0, 1.0])
+        # Gymnasium pushes with +-force_mag; a continuous force is |a| * 10 in a's direction.
+        env.force_mag = 10.0 * abs(a)
+        env.state = s.copy()
+        env.step(int(a > 0))
+        ours = task.dynamics(torch.tensor(s), torch.tensor([a]), ZERO2)
+        worst = max(worst, float(np.abs(ours.numpy() - env.state).max()))
+    assert worst < 1e-6
+
+
+def test_paper_code_pendulum_reproduces_the_published_setting():
+    """Gymnasium's step, then angle += 0.05 fx and velocity += 0.05 fy; logged reward and cost."""
+    task = make("pendulum", variant="paper_code")
+    assert (task.horizon, task.b, task.noise_std) == (200, 140.0, 0.0)
+    gen = torch.Generator().manual_seed(3)
+    s0 = task.initial_state(1, gen)[0]
+    assert -math.pi <= s0[0] <= math.pi and -1 <= s0[1] <= 1
+    torque, push = 0.7, (0.3, -0.8)
+    traj = task.rollout(constant([torque], 1), constant(push, 2), n=1, s0=s0)
+
+    env = gymnasium.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    env.state = s0.numpy().copy()
+    logged_reward = logged_cost = 0.0
+    for h in range(200):
+        th = env.state[0]
+        logged_cost += float(abs((th + math.pi) % (2 * math.pi) - math.pi) > 0.5)
+        _, reward, *_ = env.step(np.array([torque]))
+        logged_reward += 20 * reward / 50
+        env.state = env.state + 0.05 * np.array(push)
+        assert np.allclose(env.state, traj.states[0, h + 1].numpy(), atol=1e-9)
+    assert float(task.logged_reward(traj)[0]) == pytest.approx(logged_reward, abs=1e-8)
+    assert float(task.logged_cost(traj)[0]) == logged_cost
+
+
+def test_gymnasium_cost_matches_gymnasium_formula():
+    th, thdot, u = torch.tensor(4.0), torch.tensor(-3.0), torch.tensor(1.5)
+    wrapped = 4.0 - 2 * math.pi
+    assert float(gymnasium_cost(th, thdot, u)) == pytest.approx(wrapped**2 + 0.1 * 9 + 0.001 * 2.25)
