@@ -1,0 +1,260 @@
+"""Exact GP dynamics: one GP per state dimension on state differences, a cached Cholesky.
+
+The model learns y = s' - s from z = (s, a, abar). Its latent (epistemic) posterior,
+mu_{t-1}(z) and sigma_{t-1}(z) of Assumption assume2, is kept apart from the observation
+noise variance lam_j (aleatoric), which is also the regulariser of the RKHS confidence
+bounds in ``gp_rhc.confidence``. Kernels come from gpytorch; the posterior is computed
+from our own cached Cholesky factor of K + lam I per output, exactly (no CG, no LOVE), in
+float64, and differentiable in z by autograd. With ``hyper="fixed"`` adding m points
+updates the factor in O(n^2 m); with ``hyper="fitted"`` the hyperparameters are refitted
+by marginal likelihood (botorch's ``fit_gpytorch_mll``) and the factor rebuilt.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import gpytorch
+import torch
+
+from gp_rhc.models.cholesky import JitterLog, append_rows, robust_cholesky
+from gp_rhc.models.kernels import make_kernel
+from gp_rhc.validation import require_float, require_int
+
+MeanFn = Callable[[torch.Tensor], torch.Tensor]
+HYPER_MODES = ("fixed", "fitted")
+
+
+def check_data(Z: torch.Tensor, Y: torch.Tensor, input_dim: int, output_dim: int):
+    """Validate a batch of transitions: Z [n, d], Y [n, p], finite, same n; as float64."""
+    for name, x, dim in (("Z", Z, input_dim), ("Y", Y, output_dim)):
+        if not isinstance(x, torch.Tensor) or x.dim() != 2 or x.shape[-1] != dim:
+            shape = tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__
+            raise ValueError(f"`{name}` must be a tensor of shape [n, {dim}], got {shape}")
+        if not torch.isfinite(x).all():
+            raise ValueError(
+                f"`{name}` has {int((~torch.isfinite(x)).sum())} non-finite entries; "
+                "GP data must be finite"
+            )
+    if Z.shape[0] != Y.shape[0]:
+        raise ValueError(f"`Z` has {Z.shape[0]} rows but `Y` has {Y.shape[0]}")
+    return Z.detach().to(torch.float64), Y.detach().to(torch.float64)
+
+
+class _GPyTorchExact(gpytorch.models.ExactGP):
+    """gpytorch's batch ExactGP over the same kernel: used for fitting and cross-checks."""
+
+    def __init__(self, Z, R, kernel, likelihood):
+        super().__init__(Z.expand(R.shape[0], *Z.shape), R, likelihood)
+        self.mean_module = gpytorch.means.ZeroMean(batch_shape=R.shape[:1])
+        self.covar_module = kernel
+
+    def forward(self, x):
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+    def transform_inputs(self, X, input_transform=None):
+        """No input transform (botorch's fitting loop asks for this hook)."""
+        return X
+
+
+class ExactGPModel:
+    """One exact GP per output over z = (s, a, abar); see the module docstring."""
+
+    def __init__(
+        self,
+        input_dim: int,
+        output_dim: int,
+        kernel: str = "rbf",
+        lengthscale: float | torch.Tensor = 1.0,
+        outputscale: float | torch.Tensor = 1.0,
+        noise: float | torch.Tensor = 1e-2,
+        mean: MeanFn | None = None,
+        hyper: str = "fixed",
+        noise_floor: float = 1e-8,
+    ) -> None:
+        self.input_dim = require_int("input_dim", input_dim)
+        self.output_dim = require_int("output_dim", output_dim)
+        if hyper not in HYPER_MODES:
+            raise ValueError(f"`hyper` must be one of {HYPER_MODES}, got {hyper!r}")
+        self.hyper = hyper
+        self.kernel_name = kernel
+        self.kernel = make_kernel(kernel, input_dim, output_dim, lengthscale, outputscale)
+        self.kernel.requires_grad_(False)
+        noise = torch.as_tensor(noise, dtype=torch.float64).expand(output_dim).clone()
+        if not (torch.isfinite(noise).all() and (noise > 0).all()):
+            raise ValueError(f"`noise` (the noise variance lam) must be positive, got {noise}")
+        self.noise = noise
+        self.noise_floor = require_float("noise_floor", noise_floor, low=0.0, low_open=True)
+        self.mean = mean
+        self.jitter = JitterLog()
+        self.Z = torch.zeros(0, input_dim, dtype=torch.float64)
+        self.Y = torch.zeros(0, output_dim, dtype=torch.float64)
+        self.L: torch.Tensor | None = None  # [p, n, n], chol(K + lam I)
+        self.alpha: torch.Tensor | None = None  # [p, n, 1], (K + lam I)^{-1} (y - m)
+
+    @classmethod
+    def for_rkhs_task(cls, task, noise: float | None = None, **kw) -> ExactGPModel:
+        """The model with the RKHS world's true kernel and known mean (the theory's model)."""
+        lam = task.noise_std**2 if noise is None else noise
+        return cls(
+            task.input_dim,
+            task.state_dim,
+            kernel="rbf",
+            lengthscale=task.lengthscale,
+            outputscale=task.outputscale,
+            noise=lam,
+            mean=task.mean_function,
+            **kw,
+        )
+
+    # -- data --------------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """Number of transitions the model holds."""
+        return self.Z.shape[0]
+
+    def prior_mean(self, z: torch.Tensor) -> torch.Tensor:
+        """Known prior mean m(z) of the state difference, [..., p] (zero by default)."""
+        if self.mean is None:
+            return torch.zeros(*z.shape[:-1], self.output_dim, dtype=z.dtype)
+        return self.mean(z)
+
+    def set_data(self, Z: torch.Tensor, Y: torch.Tensor) -> None:
+        """Replace the data and factor K + lam I from scratch (refits hyper if fitted)."""
+        self.Z, self.Y = check_data(Z, Y, self.input_dim, self.output_dim)
+        if self.hyper == "fitted" and self.n > 0:
+            self._fit_hyperparameters()
+        self._refactor()
+
+    def add_data(self, Z: torch.Tensor, Y: torch.Tensor) -> None:
+        """Append transitions Z [m, d] -> Y [m, p] (state differences).
+
+        With fixed hyperparameters the factor is extended in O(n^2 m); with fitted ones
+        the hyperparameters are refitted and the factor rebuilt.
+        """
+        Z, Y = check_data(Z, Y, self.input_dim, self.output_dim)
+        if self.hyper == "fitted" or self.L is None:
+            self.set_data(torch.cat([self.Z, Z]), torch.cat([self.Y, Y]))
+            return
+        n_total = self.n + Z.shape[0]
+        with torch.no_grad():
+            K_cross = self.kernel.forward(self.Z, Z)
+            K_new = self._noisy_kernel(Z)
+            self.L = append_rows(self.L, K_cross, K_new, self.jitter, n_total)
+        self.Z, self.Y = torch.cat([self.Z, Z]), torch.cat([self.Y, Y])
+        self._solve_alpha()
+
+    def _noisy_kernel(self, Z: torch.Tensor) -> torch.Tensor:
+        K = self.kernel.forward(Z, Z)
+        return K + self.noise[:, None, None] * torch.eye(Z.shape[0], dtype=K.dtype)
+
+    def _refactor(self) -> None:
+        if self.n == 0:
+            self.L = self.alpha = None
+            return
+        with torch.no_grad():
+            self.L = robust_cholesky(self._noisy_kernel(self.Z), self.jitter, self.n)
+        self._solve_alpha()
+
+    def _solve_alpha(self) -> None:
+        resid = (self.Y - self.prior_mean(self.Z)).T.unsqueeze(-1)  # [p, n, 1]
+        self.alpha = torch.cholesky_solve(resid, self.L)
+
+    # -- posterior ---------------------------------------------------------------------
+
+    def predict(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Latent posterior mean mu_{t-1}(z) and std sigma_{t-1}(z), each [..., p].
+
+        Exact (cached Cholesky, triangular solves) and differentiable in ``z``. The std
+        is epistemic only; the noise variance is ``self.noise``.
+        """
+        if not isinstance(z, torch.Tensor) or z.shape[-1:] != (self.input_dim,):
+            shape = tuple(z.shape) if isinstance(z, torch.Tensor) else type(z).__name__
+            raise ValueError(f"`z` must have shape [..., {self.input_dim}], got {shape}")
+        batch = z.shape[:-1]
+        zf = z.reshape(-1, self.input_dim).to(torch.float64)
+        prior_var = self.kernel.forward(zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
+        mean = self.prior_mean(zf)
+        if self.L is None:
+            var = prior_var
+        else:
+            k_star = self.kernel.forward(zf, self.Z)  # [p, M, n]
+            mean = mean + (k_star @ self.alpha).squeeze(-1).T
+            v = torch.linalg.solve_triangular(self.L, k_star.transpose(-1, -2), upper=False)
+            var = prior_var - v.pow(2).sum(-2)
+        std = var.clamp_min(1e-300).sqrt().T
+        return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
+
+    @property
+    def information_gain(self) -> torch.Tensor:
+        """Realized I_t per output, 1/2 log det(I + K/lam) = sum log L_ii - n/2 log lam, [p].
+
+        Read off the cached Cholesky factor (jitter, if any was needed, is included and
+        recorded in ``self.jitter``).
+        """
+        if self.L is None:
+            return torch.zeros(self.output_dim, dtype=torch.float64)
+        logdiag = self.L.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        return logdiag - 0.5 * self.n * self.noise.log()
+
+    def diagnostics(self) -> dict:
+        """Data size, hyperparameters and jitter record, JSON-ready."""
+        return {
+            "n": self.n,
+            "hyper": self.hyper,
+            "kernel": self.kernel_name,
+            "noise": self.noise.tolist(),
+            "outputscale": self.kernel.outputscale.tolist(),
+            "lengthscale": _lengthscale(self.kernel),
+            "jitter_events": len(self.jitter.events),
+            "max_jitter": self.jitter.max_jitter,
+        }
+
+    # -- gpytorch ----------------------------------------------------------------------
+
+    def to_gpytorch(self) -> tuple[_GPyTorchExact, gpytorch.likelihoods.GaussianLikelihood]:
+        """The same GP (kernel, noise, residual targets) as a gpytorch ExactGP, in eval mode."""
+        model, likelihood = self._gpytorch_pair()
+        model.eval()
+        likelihood.eval()
+        return model, likelihood
+
+    def _gpytorch_pair(self):
+        p = self.output_dim
+        floor = min(self.noise_floor, float(self.noise.min()) / 2)
+        likelihood = gpytorch.likelihoods.GaussianLikelihood(
+            batch_shape=torch.Size([p]), noise_constraint=gpytorch.constraints.GreaterThan(floor)
+        ).to(torch.float64)
+        likelihood.noise = self.noise.reshape(p, 1)
+        R = (self.Y - self.prior_mean(self.Z)).T.contiguous()
+        return _GPyTorchExact(self.Z, R, self.kernel, likelihood), likelihood
+
+    def _fit_hyperparameters(self) -> None:
+        from botorch.fit import fit_gpytorch_mll
+
+        model, likelihood = self._gpytorch_pair()
+        mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
+        self.kernel.requires_grad_(True)
+        try:
+            with exact_settings(self.n), torch.enable_grad():
+                fit_gpytorch_mll(mll)
+        finally:
+            self.kernel.requires_grad_(False)
+        self.noise = likelihood.noise.detach().reshape(self.output_dim).clone()
+
+
+def exact_settings(n: int):
+    """gpytorch settings for exact algebra: Cholesky above n, no CG, no LOVE."""
+    import contextlib
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(gpytorch.settings.fast_computations(False, False, False))
+    stack.enter_context(gpytorch.settings.max_cholesky_size(max(n, 1) + 1))
+    stack.enter_context(gpytorch.settings.fast_pred_var(False))
+    return stack
+
+
+def _lengthscale(kernel) -> list | None:
+    ls = getattr(kernel.base_kernel, "lengthscale", None)
+    return None if ls is None else ls.detach().squeeze(-2).tolist()

@@ -1,0 +1,61 @@
+"""gpytorch kernels with one independent copy per output (batch shape [p])."""
+
+from __future__ import annotations
+
+import gpytorch
+import torch
+
+KERNELS = ("rbf", "matern12", "matern32", "matern52", "linear")
+
+
+def make_kernel(
+    name: str,
+    input_dim: int,
+    output_dim: int,
+    lengthscale: float | torch.Tensor = 1.0,
+    outputscale: float | torch.Tensor = 1.0,
+) -> gpytorch.kernels.ScaleKernel:
+    """A ScaleKernel(base) with ARD lengthscales [p, 1, d] and outputscales [p], in float64.
+
+    ``lengthscale`` is a number, a [d] vector shared by all outputs, or a [p, d] matrix;
+    ``outputscale`` is a number or a [p] vector. The linear kernel has no lengthscale.
+    """
+    if name not in KERNELS:
+        raise ValueError(f"`kernel` must be one of {KERNELS}, got {name!r}")
+    batch = torch.Size([output_dim])
+    if name == "rbf":
+        base = gpytorch.kernels.RBFKernel(ard_num_dims=input_dim, batch_shape=batch)
+    elif name == "linear":
+        base = gpytorch.kernels.LinearKernel(batch_shape=batch)
+    else:
+        nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[name]
+        base = gpytorch.kernels.MaternKernel(nu=nu, ard_num_dims=input_dim, batch_shape=batch)
+    kernel = gpytorch.kernels.ScaleKernel(base, batch_shape=batch).to(torch.float64)
+    if name != "linear":
+        ls = torch.as_tensor(lengthscale, dtype=torch.float64)
+        ls = ls.expand(output_dim, input_dim) if ls.dim() < 2 else ls
+        if ls.shape != (output_dim, input_dim) or not (ls > 0).all():
+            raise ValueError(
+                f"`lengthscale` must be positive, a number, [{input_dim}] or "
+                f"[{output_dim}, {input_dim}]; got shape {tuple(ls.shape)}"
+            )
+        base.lengthscale = ls.reshape(output_dim, 1, input_dim)
+    os_ = torch.as_tensor(outputscale, dtype=torch.float64).expand(output_dim)
+    if not (os_ > 0).all():
+        raise ValueError(f"`outputscale` must be positive, got {outputscale!r}")
+    kernel.outputscale = os_.clone()
+    return kernel
+
+
+def kernel_bound(
+    kernel: gpytorch.kernels.ScaleKernel, z: torch.Tensor | None = None
+) -> torch.Tensor:
+    """kappa_j = sup_z k_j(z, z) per output: the outputscale for stationary kernels.
+
+    For the linear kernel the supremum depends on the domain; pass sample points ``z``.
+    """
+    if isinstance(kernel.base_kernel, gpytorch.kernels.LinearKernel):
+        if z is None:
+            raise ValueError("the linear kernel's bound needs the domain: pass `z`")
+        return kernel.forward(z, z, diag=True).amax(-1).detach()
+    return kernel.outputscale.detach().clone()
