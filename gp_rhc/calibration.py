@@ -18,7 +18,16 @@ def standardized_errors(F: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) 
 
 
 def coverage(F: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, beta: float) -> dict:
-    """Fraction of points with |F - mu| <= beta sigma: per output [p] and jointly."""
+    """Fraction of points with |F - mu| <= beta sigma: per output [p] and jointly.
+
+    Also the number of uncovered points and the tightness max |F - mu| / (beta sigma)
+    (at most 1 exactly when every point is covered).
+    """
+    if not (math.isfinite(beta) and beta > 0):
+        raise ValueError(f"`beta` must be a finite positive number, got {beta!r}")
+    for name, x in (("F", F), ("mu", mu), ("sigma", sigma)):
+        if not torch.isfinite(x).all():
+            raise ValueError(f"`{name}` has non-finite entries; coverage needs finite values")
     inside = (F - mu).abs() <= beta * sigma
     return {
         "per_output": inside.to(torch.float64).mean(0),
@@ -67,3 +76,45 @@ def clopper_pearson_upper(k: int, n: int, confidence: float = 0.95) -> float:
     if k >= n:
         return 1.0
     return float(beta_dist.ppf(confidence, k + 1, n - k))
+
+
+def uniform_calibration_run(
+    task, model, schedule, episodes: int, H: int, n_test: int, seed: int
+) -> dict:
+    """Check the calibration event of Assumption assume2 along a run, on true f.
+
+    Each episode adds H transitions at uniform inputs of the task's operating box (noisy
+    state differences); before each addition (t = 1..episodes+1) it checks
+    |f - mu_{t-1}| <= beta_t sigma_{t-1} on ``n_test`` fixed held-out inputs and on every
+    visited input. Returns the number of uncovered (point, t) pairs, the tightness
+    max |f - mu| / (beta sigma) over all of them, and the beta_t sequence.
+    """
+    g = torch.Generator().manual_seed(seed)
+    low, high = task.input_low, task.input_high
+
+    def draw(n: int) -> torch.Tensor:
+        return low + torch.rand(n, low.numel(), generator=g, dtype=torch.float64) * (high - low)
+
+    def true_difference(Z: torch.Tensor) -> torch.Tensor:
+        return task.dynamics(*task.split(Z)) - Z[:, : task.state_dim]
+
+    Z_test = draw(n_test)
+    F_test = true_difference(Z_test)
+    violations, tightness, betas = 0, 0.0, []
+    for t in range(episodes + 1):
+        beta = schedule(model)
+        betas.append(beta)
+        Z_check = torch.cat([Z_test, model.Z])
+        F_check = torch.cat([F_test, true_difference(model.Z)])
+        with torch.no_grad():
+            mu, sigma = model.predict(Z_check)
+        c = coverage(F_check, mu, sigma, beta)
+        violations += c["violations"]
+        tightness = max(tightness, c["tightness"])
+        if t < episodes:
+            Z = draw(H)
+            noise = task.noise_std * torch.randn(
+                H, task.state_dim, generator=g, dtype=torch.float64
+            )
+            model.add_data(Z, true_difference(Z) + noise)
+    return {"violations": violations, "tightness": tightness, "betas": betas}

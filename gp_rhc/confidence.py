@@ -72,7 +72,7 @@ class RKHSBeta(BetaSchedule):
         self.delta = require_float("delta", delta, low=0.0, high=1.0, low_open=True)
 
     def per_output(self, model) -> torch.Tensor:
-        return rkhs_beta(self.B, self.R, model.noise, model.information_gain, self.delta)
+        return rkhs_beta(self.B, self.R, model.noise, _known_gain(model), self.delta)
 
 
 class IGPUCBBeta(BetaSchedule):
@@ -93,7 +93,7 @@ class IGPUCBBeta(BetaSchedule):
                 f"IGP-UCB needs the model's noise variance (regulariser) to be 1 + 2/T = {lam:g} "
                 f"for T = {self.T}, got {model.noise.tolist()}; build the model with noise={lam}"
             )
-        return igp_ucb_beta(self.B, self.R, model.information_gain, self.delta)
+        return igp_ucb_beta(self.B, self.R, _known_gain(model), self.delta)
 
 
 class ConstantBeta(BetaSchedule):
@@ -148,6 +148,16 @@ def make_schedule(name: str, **kw) -> BetaSchedule:
         return classes[name](**kw)
     except TypeError as err:
         raise TypeError(f"beta schedule {name!r}: {err}") from None
+
+
+def _known_gain(model) -> torch.Tensor:
+    gain = model.information_gain
+    if not torch.isfinite(gain).all():
+        raise ValueError(
+            f"this beta schedule needs the realized information gain, which is unknown for "
+            f"{type(model).__name__}; use an exact GP, or a constant or recalibrated beta"
+        )
+    return gain
 
 
 def _positive(name: str, value) -> torch.Tensor:

@@ -83,6 +83,8 @@ def check_in_box(
     Tasks reject rather than clip: clipping would hide a planner that leaves the box
     and would zero its gradients. Policies in this library are squashed into the box.
     """
+    if x.numel() == 0:
+        return
     low = low.to(x)
     high = high.to(x)
     excess = torch.maximum(low - x, x - high).max()

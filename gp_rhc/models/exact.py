@@ -18,7 +18,7 @@ import gpytorch
 import torch
 
 from gp_rhc.models.cholesky import JitterLog, append_rows, robust_cholesky
-from gp_rhc.models.kernels import make_kernel
+from gp_rhc.models.kernels import evaluate, make_kernel
 from gp_rhc.validation import require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
@@ -139,14 +139,14 @@ class ExactGPModel:
             return
         n_total = self.n + Z.shape[0]
         with torch.no_grad():
-            K_cross = self.kernel.forward(self.Z, Z)
+            K_cross = evaluate(self.kernel, self.Z, Z)
             K_new = self._noisy_kernel(Z)
             self.L = append_rows(self.L, K_cross, K_new, self.jitter, n_total)
         self.Z, self.Y = torch.cat([self.Z, Z]), torch.cat([self.Y, Y])
         self._solve_alpha()
 
     def _noisy_kernel(self, Z: torch.Tensor) -> torch.Tensor:
-        K = self.kernel.forward(Z, Z)
+        K = evaluate(self.kernel, Z, Z)
         return K + self.noise[:, None, None] * torch.eye(Z.shape[0], dtype=K.dtype)
 
     def _refactor(self) -> None:
@@ -174,12 +174,12 @@ class ExactGPModel:
             raise ValueError(f"`z` must have shape [..., {self.input_dim}], got {shape}")
         batch = z.shape[:-1]
         zf = z.reshape(-1, self.input_dim).to(torch.float64)
-        prior_var = self.kernel.forward(zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
+        prior_var = evaluate(self.kernel, zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
         mean = self.prior_mean(zf)
         if self.L is None:
             var = prior_var
         else:
-            k_star = self.kernel.forward(zf, self.Z)  # [p, M, n]
+            k_star = evaluate(self.kernel, zf, self.Z)  # [p, M, n]
             mean = mean + (k_star @ self.alpha).squeeze(-1).T
             v = torch.linalg.solve_triangular(self.L, k_star.transpose(-1, -2), upper=False)
             var = prior_var - v.pow(2).sum(-2)

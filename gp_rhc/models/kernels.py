@@ -33,7 +33,8 @@ def make_kernel(
     kernel = gpytorch.kernels.ScaleKernel(base, batch_shape=batch).to(torch.float64)
     if name != "linear":
         ls = torch.as_tensor(lengthscale, dtype=torch.float64)
-        ls = ls.expand(output_dim, input_dim) if ls.dim() < 2 else ls
+        if ls.dim() < 2 and ls.numel() in (1, input_dim):
+            ls = ls.expand(output_dim, input_dim)
         if ls.shape != (output_dim, input_dim) or not (ls > 0).all():
             raise ValueError(
                 f"`lengthscale` must be positive, a number, [{input_dim}] or "
@@ -47,6 +48,12 @@ def make_kernel(
     return kernel
 
 
+def evaluate(kernel, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False) -> torch.Tensor:
+    """Dense kernel values k(x1, x2) [p, n, m] (or the diagonal [p, n]), differentiable."""
+    out = kernel.forward(x1, x2, diag=diag)
+    return out if isinstance(out, torch.Tensor) else out.to_dense()
+
+
 def kernel_bound(
     kernel: gpytorch.kernels.ScaleKernel, z: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -57,5 +64,5 @@ def kernel_bound(
     if isinstance(kernel.base_kernel, gpytorch.kernels.LinearKernel):
         if z is None:
             raise ValueError("the linear kernel's bound needs the domain: pass `z`")
-        return kernel.forward(z, z, diag=True).amax(-1).detach()
+        return evaluate(kernel, z, z, diag=True).amax(-1).detach()
     return kernel.outputscale.detach().clone()

@@ -2,8 +2,8 @@
 
 Its variance is NOT the exact posterior's: it is the variational (VFE) predictive
 variance, K** - Q** + K*u Sigma Ku*, with Q the Nystrom approximation through m inducing
-points. gpytorch's SGPR prediction returns only the DTC part K*u Sigma Ku*, which can be
-far too small away from the inducing points; we add the K** - Q** term back. The
+points (gpytorch's SGPR prediction with its default diagonal correction, which restores
+the K** - Q** term; without it the variance collapses away from the inducing points). The
 exact-GP confidence bounds (``gp_rhc.confidence.rkhs_beta``) therefore do not carry over:
 measure the sparse model's coverage (``gp_rhc.calibration``) instead. The realized
 information gain is not computed (reported as NaN, unknown).
@@ -17,7 +17,6 @@ from __future__ import annotations
 import gpytorch
 import torch
 
-from gp_rhc.models.cholesky import robust_cholesky
 from gp_rhc.models.exact import ExactGPModel, check_data, exact_settings
 from gp_rhc.validation import require_int
 
@@ -74,9 +73,6 @@ class SparseGPModel(ExactGPModel):
         self._sgpr.requires_grad_(False)
         self._sgpr.eval()
         likelihood.eval()
-        Zu = self._sgpr.covar_module.inducing_points
-        with torch.no_grad():
-            self._L_uu = robust_cholesky(self.kernel.forward(Zu, Zu), self.jitter, self.n)
 
     def add_data(self, Z: torch.Tensor, Y: torch.Tensor) -> None:
         """Append transitions and rebuild the SGPR (O(n m^2); not incremental)."""
@@ -92,16 +88,10 @@ class SparseGPModel(ExactGPModel):
         batch = z.shape[:-1]
         zf = z.reshape(-1, self.input_dim).to(torch.float64)
         p, M = self.output_dim, zf.shape[0]
-        with exact_settings(self.n):
+        with exact_settings(self.n), gpytorch.settings.sgpr_diagonal_correction(True):
             post = self._sgpr(zf.expand(p, M, self.input_dim))
-            dtc_var = post.variance  # [p, M]
-        Zu = self._sgpr.covar_module.inducing_points
-        k_uz = self.kernel.forward(Zu, zf)  # [p, m, M]
-        q_diag = torch.linalg.solve_triangular(self._L_uu, k_uz, upper=False).pow(2).sum(-2)
-        k_diag = self.kernel.forward(zf, zf, diag=True).expand(p, M)
-        var = dtc_var + (k_diag - q_diag)
         mean = post.mean.T + self.prior_mean(zf)
-        std = var.clamp_min(1e-300).sqrt().T
+        std = post.variance.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, p), std.reshape(*batch, p)
 
     @property

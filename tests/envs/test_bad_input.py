@@ -108,3 +108,8 @@ def test_unknown_override():
 def test_bad_overrides(name, kw, message):
     with pytest.raises(ValueError, match=message):
         make(name, **kw)
+
+
+def test_empty_batches_are_fine(pend):
+    out = pend.dynamics(torch.zeros(0, 2), torch.zeros(0, 1), torch.zeros(0, 2))
+    assert out.shape == (0, 2)
