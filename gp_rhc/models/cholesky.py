@@ -56,14 +56,48 @@ def robust_cholesky(A: torch.Tensor, log: JitterLog, n_data: int) -> torch.Tenso
 
 
 def append_rows(
-    L: torch.Tensor, K_cross: torch.Tensor, K_new: torch.Tensor, log: JitterLog, n_data: int
-) -> torch.Tensor:
+    L: torch.Tensor,
+    K_cross: torch.Tensor,
+    K_new: torch.Tensor,
+    log: JitterLog,
+    n_data: int,
+    out: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Factor of [[A, K_cross], [K_cross^T, K_new]] from the factor L of A, in O(n^2 m).
 
     ``L`` is [..., n, n], ``K_cross`` [..., n, m], ``K_new`` [..., m, m] (noise included).
+    The new factor is [[L, 0], [B^T, C]] with B = L^{-1} K_cross and C = chol(K_new -
+    B^T B); it is written into ``out`` ([..., n+m, n+m], e.g. a reused buffer) or a new
+    tensor. Returns (new factor, B, C).
     """
     B = torch.linalg.solve_triangular(L, K_cross, upper=False)  # [..., n, m]
     C = robust_cholesky(K_new - B.transpose(-1, -2) @ B, log, n_data)
-    top = torch.cat([L, torch.zeros_like(K_cross)], -1)
-    bottom = torch.cat([B.transpose(-1, -2), C], -1)
-    return torch.cat([top, bottom], -2)
+    n, m = L.shape[-1], C.shape[-1]
+    if out is None:
+        out = L.new_empty(*L.shape[:-2], n + m, n + m)
+    out[..., :n, :n] = L
+    out[..., :n, n:] = 0.0
+    out[..., n:, :n] = B.transpose(-1, -2)
+    out[..., n:, n:] = C
+    return out, B, C
+
+
+class QuadForm(torch.autograd.Function):
+    """q_i = k_i^T (K + lam I)^{-1} k_i for the rows k_i of k [..., M, n], from L = chol(K + lam I).
+
+    Forward: v = k L^{-T} (one triangular solve), q = rowsum(v^2). Backward: dq/dk =
+    2 v L^{-1} (one more), without autograd's intermediate copies. First order only.
+    """
+
+    @staticmethod
+    def forward(ctx, k: torch.Tensor, L: torch.Tensor) -> torch.Tensor:
+        v = torch.linalg.solve_triangular(L.transpose(-1, -2), k, upper=True, left=False)
+        ctx.save_for_backward(v, L)
+        return v.pow(2).sum(-1)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        v, L = ctx.saved_tensors
+        rhs = v * (2.0 * grad.unsqueeze(-1))
+        return torch.linalg.solve_triangular(L, rhs, upper=False, left=False), None

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import gpytorch
 import torch
 
-from gp_rhc.models.cholesky import JitterLog, append_rows, robust_cholesky
+from gp_rhc.models.cholesky import JitterLog, QuadForm, append_rows, robust_cholesky
 from gp_rhc.models.kernels import evaluate, make_kernel
 from gp_rhc.validation import require_float, require_int
 
@@ -91,6 +91,9 @@ class ExactGPModel:
         self.Y = torch.zeros(0, output_dim, dtype=torch.float64)
         self.L: torch.Tensor | None = None  # [p, n, n], chol(K + lam I)
         self.alpha: torch.Tensor | None = None  # [p, n, 1], (K + lam I)^{-1} (y - m)
+        self._c: torch.Tensor | None = None  # [p, n, 1], L^{-1} (y - m)
+        self._spare: torch.Tensor | None = None  # flat memory of the factor before last
+        self._L_base: torch.Tensor | None = None  # flat memory under self.L
 
     @classmethod
     def for_rkhs_task(cls, task, noise: float | None = None, **kw) -> ExactGPModel:
@@ -141,25 +144,54 @@ class ExactGPModel:
         with torch.no_grad():
             K_cross = evaluate(self.kernel, self.Z, Z)
             K_new = self._noisy_kernel(Z)
-            self.L = append_rows(self.L, K_cross, K_new, self.jitter, n_total)
+            out, base = self._buffer(n_total)
+            self.L, B, C = append_rows(self.L, K_cross, K_new, self.jitter, n_total, out=out)
+            self._spare, self._L_base = self._L_base, base
+            # forward substitution extends too: c_new = [c; C^{-1} (r_new - B^T c)]
+            r_new = (Y - self.prior_mean(Z)).T.unsqueeze(-1)
+            c_new = torch.linalg.solve_triangular(
+                C, r_new - B.transpose(-1, -2) @ self._c, upper=False
+            )
+            self._c = torch.cat([self._c, c_new], -2)
         self.Z, self.Y = torch.cat([self.Z, Z]), torch.cat([self.Y, Y])
-        self._solve_alpha()
+        self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
 
-    def _noisy_kernel(self, Z: torch.Tensor) -> torch.Tensor:
-        K = evaluate(self.kernel, Z, Z)
-        return K + self.noise[:, None, None] * torch.eye(Z.shape[0], dtype=K.dtype)
+    def _buffer(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """A contiguous [p, n, n] tensor for the next factor, and the flat memory under it.
+
+        Writing into fresh pages costs more than the copy itself, so the memory of the
+        factor before last is reused, but only when nothing else (a caller, an autograd
+        graph) still refers to it; otherwise fresh memory is taken.
+        """
+        need = self.output_dim * n * n
+        spare, self._spare = self._spare, None
+        if spare is None or spare.numel() < need or not _sole_owner(spare):
+            spare = torch.empty(int(1.25 * need), dtype=torch.float64)
+        return spare[:need].view(self.output_dim, n, n), spare
+
+    def _noisy_kernel(self, Z: torch.Tensor, chunk: int = 1024) -> torch.Tensor:
+        """K + lam I [p, n, n], built in row blocks so large n keeps few n x n temporaries."""
+        n = Z.shape[0]
+        K = torch.empty(self.output_dim, n, n, dtype=torch.float64)
+        for start in range(0, n, chunk):
+            K[:, start : start + chunk] = evaluate(self.kernel, Z[start : start + chunk], Z)
+        K.diagonal(dim1=-2, dim2=-1).add_(self.noise[:, None])
+        return K
 
     def _refactor(self) -> None:
+        self._spare = None
         if self.n == 0:
-            self.L = self.alpha = None
+            self.L = self.alpha = self._c = None
             return
         with torch.no_grad():
             self.L = robust_cholesky(self._noisy_kernel(self.Z), self.jitter, self.n)
+        self._L_base = self.L.reshape(-1)
         self._solve_alpha()
 
     def _solve_alpha(self) -> None:
         resid = (self.Y - self.prior_mean(self.Z)).T.unsqueeze(-1)  # [p, n, 1]
-        self.alpha = torch.cholesky_solve(resid, self.L)
+        self._c = torch.linalg.solve_triangular(self.L, resid, upper=False)
+        self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
 
     # -- posterior ---------------------------------------------------------------------
 
@@ -181,8 +213,7 @@ class ExactGPModel:
         else:
             k_star = evaluate(self.kernel, zf, self.Z)  # [p, M, n]
             mean = mean + (k_star @ self.alpha).squeeze(-1).T
-            v = torch.linalg.solve_triangular(self.L, k_star.transpose(-1, -2), upper=False)
-            var = prior_var - v.pow(2).sum(-2)
+            var = prior_var - QuadForm.apply(k_star, self.L)
         std = var.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
 
@@ -242,6 +273,15 @@ class ExactGPModel:
         finally:
             self.kernel.requires_grad_(False)
         self.noise = likelihood.noise.detach().reshape(self.output_dim).clone()
+
+
+def _sole_owner(flat: torch.Tensor) -> bool:
+    """True when ``flat``'s memory is referenced by this tensor alone (no view, no graph)."""
+    use_count = getattr(torch._C, "_storage_Use_Count", None)
+    if use_count is None:  # private API gone: never reuse
+        return False
+    storage = flat.untyped_storage()
+    return use_count(storage._cdata) <= 2  # ``flat`` and the ``storage`` handle
 
 
 def exact_settings(n: int):

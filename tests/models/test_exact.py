@@ -156,3 +156,17 @@ def test_bad_data_and_queries():
         model.add_data(Z, Y[:9])
     with pytest.raises(ValueError, match=r"`z` must have shape \[\.\.\., 4\]"):
         model.predict(torch.zeros(3, 5))
+
+
+def test_a_graph_held_across_updates_keeps_its_factor():
+    """add_data reuses old factor memory only when nothing refers to it (graphs included)."""
+    Z, Y = data(260)
+    model = ExactGPModel(D, P, lengthscale=0.5, noise=1e-3)
+    model.set_data(Z[:200], Y[:200])
+    model.add_data(Z[200:210], Y[200:210])  # this factor lives in reusable memory
+    zq = torch.rand(6, D, dtype=torch.float64, requires_grad=True)
+    _, sd = model.predict(zq)
+    expected = torch.autograd.grad(sd.sum(), zq, retain_graph=True)[0]
+    for start in range(210, 260, 10):  # updates that would recycle that memory
+        model.add_data(Z[start : start + 10], Y[start : start + 10])
+    assert torch.equal(torch.autograd.grad(sd.sum(), zq)[0], expected)
