@@ -155,8 +155,9 @@ def main() -> None:
     )
     for r in rows:
         print(
-            f"{r['n']:>5} {r['ours_s']:>9.4f} {r['default_s']:>9.4f} ({r['default_first_call_s']:>7.3f})"
-            f" {r['love_s']:>9.4f} ({r['love_first_call_s']:>7.3f}) "
+            f"{r['n']:>5} {r['ours_s']:>9.4f} {r['default_s']:>9.4f} "
+            f"({r['default_first_call_s']:>7.3f}) {r['love_s']:>9.4f} "
+            f"({r['love_first_call_s']:>7.3f}) "
             f"{r['default_s'] / r['ours_s']:>12.1f}x {r['ours_s'] / r['love_s']:>9.2f}x "
             f"{r['default_std_err']:>16.2e} {r['love_std_err']:>13.2e}"
         )

@@ -18,7 +18,7 @@ import gpytorch
 import torch
 
 from gp_rhc.models.cholesky import JitterLog, QuadForm, append_rows, robust_cholesky
-from gp_rhc.models.kernels import evaluate, make_kernel
+from gp_rhc.models.kernels import CrossKernel, evaluate, make_kernel
 from gp_rhc.validation import require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
@@ -155,6 +155,7 @@ class ExactGPModel:
             self._c = torch.cat([self._c, c_new], -2)
         self.Z, self.Y = torch.cat([self.Z, Z]), torch.cat([self.Y, Y])
         self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
+        self._cross = CrossKernel(self.kernel, self.Z)
 
     def _buffer(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A contiguous [p, n, n] tensor for the next factor, and the flat memory under it.
@@ -187,6 +188,7 @@ class ExactGPModel:
             self.L = robust_cholesky(self._noisy_kernel(self.Z), self.jitter, self.n)
         self._L_base = self.L.reshape(-1)
         self._solve_alpha()
+        self._cross = CrossKernel(self.kernel, self.Z)
 
     def _solve_alpha(self) -> None:
         resid = (self.Y - self.prior_mean(self.Z)).T.unsqueeze(-1)  # [p, n, 1]
@@ -211,7 +213,7 @@ class ExactGPModel:
         if self.L is None:
             var = prior_var
         else:
-            k_star = evaluate(self.kernel, zf, self.Z)  # [p, M, n]
+            k_star = self._cross(zf)  # [p, M, n]
             mean = mean + (k_star @ self.alpha).squeeze(-1).T
             var = prior_var - QuadForm.apply(k_star, self.L)
         std = var.clamp_min(1e-300).sqrt().T

@@ -66,3 +66,32 @@ def kernel_bound(
             raise ValueError("the linear kernel's bound needs the domain: pass `z`")
         return evaluate(kernel, z, z, diag=True).amax(-1).detach()
     return kernel.outputscale.detach().clone()
+
+
+class CrossKernel:
+    """k(z, X) [p, M, n] against fixed inputs X, for repeated posterior queries.
+
+    For the RBF kernel the scaled inputs X / l and their squared norms are cached and the
+    values computed in one fused expression (the same numbers as gpytorch's RBFKernel,
+    without its per-call overhead); other kernels go through gpytorch. The cache reads
+    the kernel's hyperparameters once: build a new one after changing them.
+    """
+
+    def __init__(self, kernel: gpytorch.kernels.ScaleKernel, X: torch.Tensor) -> None:
+        self.kernel, self.X = kernel, X
+        self.fused = isinstance(kernel.base_kernel, gpytorch.kernels.RBFKernel)
+        if self.fused:
+            self.lengthscale = kernel.base_kernel.lengthscale.detach()  # [p, 1, d]
+            self.X_scaled_T = (X / self.lengthscale).mT.contiguous()  # [p, d, n]
+            # log k = log s - |z|^2 / 2 - |x|^2 / 2 + z.x, all scaled by the lengthscale
+            log_s = kernel.outputscale.detach().log()[:, None, None]
+            self.offset = log_s - 0.5 * self.X_scaled_T.pow(2).sum(-2, keepdim=True)  # [p, 1, n]
+
+    def __call__(self, z: torch.Tensor) -> torch.Tensor:
+        if not self.fused:
+            return evaluate(self.kernel, z, self.X)
+        zs = z / self.lengthscale  # [p, M, d]
+        log_k = torch.baddbmm(
+            self.offset - 0.5 * zs.pow(2).sum(-1, keepdim=True), zs, self.X_scaled_T
+        )
+        return torch.exp(log_k)
