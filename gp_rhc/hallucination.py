@@ -1,0 +1,136 @@
+"""Rollouts on the true f and through the hallucinated model ftilde = mu + beta eta sigma.
+
+Both are differentiable in every policy's parameters and draw their aleatoric noise from
+one pre-drawn standard-normal tensor (common random numbers): policies compared in one
+solve see the same noise, so their difference has small variance. J estimates are means
+over the n sampled episodes with their standard errors; sums run over h = 0..H-1.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import torch
+
+from gp_rhc.validation import require_float, require_int
+
+
+@dataclass
+class Estimate:
+    """A Monte-Carlo estimate: ``value`` (a differentiable scalar) and its standard error."""
+
+    value: torch.Tensor
+    se: float
+
+    @classmethod
+    def of(cls, samples: torch.Tensor) -> Estimate:
+        n = samples.numel()
+        se = float(samples.detach().std() / math.sqrt(n)) if n > 1 else float("nan")
+        return cls(samples.mean(), se)
+
+
+@dataclass
+class CommonNoise:
+    """Pre-drawn randomness for n episodes: start states [n, p], step noise [n, H, p]."""
+
+    s0: torch.Tensor
+    steps: torch.Tensor
+
+    @classmethod
+    def draw(cls, task, n: int, generator: torch.Generator) -> CommonNoise:
+        require_int("n", n)
+        s0 = task.initial_state(n, generator)
+        steps = torch.randn(n, task.horizon, task.state_dim, generator=generator,
+                            dtype=torch.float64)
+        return cls(s0, steps)
+
+    @property
+    def n(self) -> int:
+        return self.s0.shape[0]
+
+
+@dataclass
+class Timings:
+    """Seconds spent per part (GP prediction, the rest of the rollout, backward)."""
+
+    seconds: dict = field(default_factory=lambda: defaultdict(float))
+
+    def add(self, part: str, t0: float) -> None:
+        self.seconds[part] += time.perf_counter() - t0
+
+
+def rollout_sums(task, policy, adversary, step, noise: CommonNoise):
+    """Per-episode sums (J_r samples [n], J_u samples [n]) of a rollout with s' = step(s, a, abar, h).
+
+    ``step`` returns the next state; it is the true f plus noise, or the hallucinated
+    model. Inputs are validated once per step (shapes, finiteness, boxes).
+    """
+    s = noise.s0
+    J_r = J_u = 0.0
+    for h in range(task.horizon):
+        s, a, abar = task.check_inputs("rollout", s, policy(s), adversary(s))
+        J_r = J_r + task._r(s, a, abar)
+        J_u = J_u + task._u(s, a, abar)
+        s = step(s, a, abar, h)
+    return J_r, J_u
+
+
+def true_step(task, noise: CommonNoise, noise_std: float | None = None):
+    """s' = f(s, a, abar) + noise_std * xi_h, differentiable (the true task's f)."""
+    std = task.noise_std if noise_std is None else noise_std
+
+    def step(s, a, abar, h):
+        return task._f(s, a, abar) + std * noise.steps[:, h]
+
+    return step
+
+
+def true_J(task, policy, adversary, noise: CommonNoise) -> tuple[Estimate, Estimate]:
+    """(J_r, J_u) of (policy, adversary) on the true f, estimated over the common noise."""
+    J_r, J_u = rollout_sums(task, policy, adversary, true_step(task, noise), noise)
+    return Estimate.of(J_r), Estimate.of(J_u)
+
+
+class HallucinatedModel:
+    """ftilde(z) = s + mu_{t-1}(z) + beta_t eta(z) sigma_{t-1}(z) (eqn:opt_def / eqn:pes_def).
+
+    ``model`` learns state differences; ``beta`` is beta_t (beta multiplies sigma); the
+    aleatoric noise std defaults to the task's (the sub-Gaussian level R the learner is
+    given). ``timings`` accumulates prediction time for the benchmarks.
+    """
+
+    def __init__(self, task, model, beta: float, noise: CommonNoise, noise_std: float | None = None):
+        self.beta = require_float("beta", beta, low=0.0, low_open=True)
+        d = task.state_dim + task.action_dim + task.adversary_dim
+        if model.input_dim != d or model.output_dim != task.state_dim:
+            raise ValueError(
+                f"model maps {model.input_dim} -> {model.output_dim} but task {task.name!r} needs "
+                f"z = (s, a, abar) of {d} -> state differences of {task.state_dim}"
+            )
+        self.task, self.model, self.noise = task, model, noise
+        self.noise_std = task.noise_std if noise_std is None else float(noise_std)
+        self.timings = Timings()
+
+    def step(self, eta):
+        """The transition s' = s + mu + beta eta(z) sigma + noise for one eta policy."""
+
+        def step(s, a, abar, h):
+            z = torch.cat([s, a, abar], -1)
+            t0 = time.perf_counter()
+            mu, sigma = self.model.predict(z)
+            self.timings.add("gp_prediction", t0)
+            return s + mu + self.beta * eta(z) * sigma + self.noise_std * self.noise.steps[:, h]
+
+        return step
+
+    def J(self, policy, adversary, eta) -> tuple[Estimate, Estimate]:
+        """(J_r, J_u) of (policy, adversary) on ftilde with this eta, over the common noise."""
+        t0 = time.perf_counter()
+        before = self.timings.seconds["gp_prediction"]
+        J_r, J_u = rollout_sums(self.task, policy, adversary, self.step(eta), self.noise)
+        spent = time.perf_counter() - t0
+        self.timings.seconds["rollout"] += spent - (self.timings.seconds["gp_prediction"] - before)
+        return Estimate.of(J_r), Estimate.of(J_u)

@@ -1,0 +1,180 @@
+"""Bounded parametric policies: agent pi(s), adversary pibar(s) and hallucination eta(z).
+
+Every policy maps inputs [..., d] to an output box [low, high] through a tanh squash,
+out = mid + half * tanh(g(x)), so it never leaves the box and stays differentiable. Each
+reports an upper bound on its Lipschitz constant (Euclidean norms) from its parameters:
+the squash is 1-Lipschitz and scaled by the half-widths. The affine class with a chosen
+feature subset (``features=[]`` a constant, ``features=[0]`` a gain on one state) is the
+1-2 parameter class that the exact grid oracles search.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from gp_rhc.validation import require_int
+
+
+class BoxPolicy(nn.Module):
+    """Base: the tanh squash into [low, high]; subclasses give the pre-squash map g."""
+
+    def __init__(self, input_dim: int, low, high) -> None:
+        super().__init__()
+        self.input_dim = require_int("input_dim", input_dim)
+        low = torch.as_tensor(low, dtype=torch.float64).reshape(-1)
+        high = torch.as_tensor(high, dtype=torch.float64).reshape(-1)
+        if low.shape != high.shape or not (high > low).all():
+            raise ValueError(f"policy box needs low < high elementwise, got {low} and {high}")
+        self.output_dim = low.numel()
+        self.register_buffer("box_mid", (low + high) / 2)
+        self.register_buffer("box_half", (high - low) / 2)
+
+    def pre_squash(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != self.input_dim:
+            raise ValueError(
+                f"{type(self).__name__} expects inputs [..., {self.input_dim}], got {tuple(x.shape)}"
+            )
+        return self.box_mid + self.box_half * torch.tanh(self.pre_squash(x))
+
+    def lipschitz(self) -> float:
+        """Upper bound on the Lipschitz constant of the policy (Euclidean norms)."""
+        raise NotImplementedError  # pragma: no cover
+
+    def vector(self) -> torch.Tensor:
+        """All parameters as one flat vector (a copy)."""
+        return torch.cat([p.detach().reshape(-1) for p in self.parameters()])
+
+    def set_vector(self, v: torch.Tensor) -> None:
+        """Load parameters from a flat vector laid out as :meth:`vector`."""
+        v = torch.as_tensor(v, dtype=torch.float64).reshape(-1)
+        total = sum(p.numel() for p in self.parameters())
+        if v.numel() != total:
+            raise ValueError(f"parameter vector must have {total} entries, got {v.numel()}")
+        offset = 0
+        with torch.no_grad():
+            for p in self.parameters():
+                p.copy_(v[offset : offset + p.numel()].reshape(p.shape))
+                offset += p.numel()
+
+    def randomize(self, generator: torch.Generator, scale: float = 0.5) -> BoxPolicy:
+        """Re-draw every parameter from N(0, scale^2) (a restart); returns self."""
+        with torch.no_grad():
+            for p in self.parameters():
+                p.copy_(scale * torch.randn(p.shape, generator=generator, dtype=p.dtype))
+        return self
+
+    def _scaled_norm(self, W: torch.Tensor) -> float:
+        return float(torch.linalg.matrix_norm(self.box_half[:, None] * W.detach(), ord=2))
+
+
+class AffinePolicy(BoxPolicy):
+    """g(x) = W x[features] + c; ``features`` None uses every input, [] gives a constant."""
+
+    def __init__(self, input_dim: int, low, high, features: Sequence[int] | None = None) -> None:
+        super().__init__(input_dim, low, high)
+        feats = list(range(input_dim)) if features is None else list(features)
+        if any(not 0 <= f < input_dim for f in feats):
+            raise ValueError(f"`features` must index inputs 0..{input_dim - 1}, got {feats}")
+        self.register_buffer("features", torch.tensor(feats, dtype=torch.long))
+        self.W = nn.Parameter(torch.zeros(self.output_dim, len(feats), dtype=torch.float64))
+        self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
+
+    def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., self.features] @ self.W.T + self.c
+
+    def lipschitz(self) -> float:
+        """||diag(half) W||_2: tanh' <= 1."""
+        return self._scaled_norm(self.W) if self.W.numel() else 0.0
+
+    def evaluate(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The policy at K parameter vectors at once: theta [K, P] (layout of
+        :meth:`vector`), x [K, ..., d] -> [K, ..., q]. For grid searches."""
+        K, q, f = theta.shape[0], self.output_dim, len(self.features)
+        W = theta[:, : q * f].reshape(K, q, f)
+        c = theta[:, q * f :].reshape(K, *([1] * (x.dim() - 2)), q)
+        pre = c.expand(*x.shape[:-1], q)
+        if f:
+            feats = x[..., self.features].reshape(K, -1, f)
+            pre = pre + (feats @ W.transpose(-1, -2)).reshape(*x.shape[:-1], q)
+        return self.box_mid + self.box_half * torch.tanh(pre)
+
+
+class RBFPolicy(BoxPolicy):
+    """g(x) = W phi(x) + c, phi_i(x) = exp(-||x - c_i||^2 / 2 l^2) on fixed centres."""
+
+    def __init__(self, input_dim: int, low, high, centers: torch.Tensor, lengthscale: float) -> None:
+        super().__init__(input_dim, low, high)
+        centers = torch.as_tensor(centers, dtype=torch.float64)
+        if centers.dim() != 2 or centers.shape[1] != input_dim:
+            raise ValueError(f"`centers` must be [m, {input_dim}], got {tuple(centers.shape)}")
+        self.register_buffer("centers", centers)
+        self.lengthscale = float(lengthscale)
+        self.W = nn.Parameter(torch.zeros(self.output_dim, len(centers), dtype=torch.float64))
+        self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
+
+    def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
+        d2 = (x.unsqueeze(-2) - self.centers).pow(2).sum(-1)
+        return torch.exp(-0.5 * d2 / self.lengthscale**2) @ self.W.T + self.c
+
+    def lipschitz(self) -> float:
+        """||diag(half) W||_2 * sqrt(m) e^{-1/2} / l (Frobenius bound on the feature Jacobian)."""
+        m = self.centers.shape[0]
+        return self._scaled_norm(self.W) * math.sqrt(m) * math.exp(-0.5) / self.lengthscale
+
+
+class MLPPolicy(BoxPolicy):
+    """A tanh MLP: g = W_k tanh(... tanh(W_1 x + b_1) ...) + b_k."""
+
+    def __init__(self, input_dim: int, low, high, hidden: Sequence[int] = (32, 32)) -> None:
+        super().__init__(input_dim, low, high)
+        sizes = [input_dim, *hidden, self.output_dim]
+        self.layers = nn.ModuleList(
+            nn.Linear(a, b, dtype=torch.float64) for a, b in zip(sizes, sizes[1:], strict=False)
+        )
+
+    def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.layers[:-1]:
+            x = torch.tanh(layer(x))
+        return self.layers[-1](x)
+
+    def lipschitz(self) -> float:
+        """||diag(half) W_k||_2 * prod ||W_l||_2 (tanh is 1-Lipschitz)."""
+        bound = self._scaled_norm(self.layers[-1].weight)
+        for layer in self.layers[:-1]:
+            bound *= float(torch.linalg.matrix_norm(layer.weight.detach(), ord=2))
+        return bound
+
+
+POLICY_CLASSES = {"affine": AffinePolicy, "rbf": RBFPolicy, "mlp": MLPPolicy}
+
+
+def make_policy(kind: str, input_dim: int, low, high, **kw) -> BoxPolicy:
+    """Build a policy class by name: ``affine`` (features), ``rbf`` (centers, lengthscale),
+    ``mlp`` (hidden)."""
+    if kind not in POLICY_CLASSES:
+        raise ValueError(f"unknown policy class {kind!r}; expected one of {sorted(POLICY_CLASSES)}")
+    return POLICY_CLASSES[kind](input_dim, low, high, **kw)
+
+
+def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
+    """pi: S -> A for ``task``."""
+    return make_policy(kind, task.state_dim, task.action_low, task.action_high, **kw)
+
+
+def adversary_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
+    """pibar: S -> Abar for ``task``."""
+    return make_policy(kind, task.state_dim, task.adversary_low, task.adversary_high, **kw)
+
+
+def eta_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
+    """eta: S x A x Abar -> [-1, 1]^p, the hallucinated control (eqn:opt_def)."""
+    d = task.state_dim + task.action_dim + task.adversary_dim
+    ones = torch.ones(task.state_dim, dtype=torch.float64)
+    return make_policy(kind, d, -ones, ones, **kw)

@@ -1,0 +1,334 @@
+"""The min-max programs of Algorithm 1 (lines 9 and 10) and best responses, by gradient play.
+
+Every program is a set of players, each with its own parameters, its own objective (one
+entry of a dict of differentiable scalars), its own direction (ascent or descent), its
+own Adam state and its own gradient clipping. One iteration evaluates all objectives at
+the current point, takes each player's gradient of its own objective only, then steps all
+players at once (simultaneous gradient descent-ascent). It stops after ``iters`` or when
+the main objective moved less than ``tol`` (relative) over the last ``window`` steps.
+
+- line 9: max_pi min_pibar J_r^(o) - lam [b - J_u^(o)]_+, with eta_r^(o) ascending J_r and
+  eta_u^(o) ascending J_u (J^(o)_g = max_eta J_g, one eta per objective: eqn:opt_def);
+- line 10: min_pibar J_r^(p)(pi_t, .) - lam [b - J_u^(p)(pi_t, .)]_+, pi_t fixed, with
+  eta_r^(p) and eta_u^(p) descending their objectives (eqn:pes_def);
+- ``eta_mode="joint"``: one eta per program following the program's own objective (what
+  the RH-UCRL reference does), to measure the difference.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+
+from gp_rhc.hallucination import CommonNoise, Estimate, HallucinatedModel, true_J
+from gp_rhc.policies import BoxPolicy
+from gp_rhc.validation import require_float, require_int
+
+ETA_MODES = ("separate", "joint")
+
+
+@dataclass
+class Player:
+    """One player: a policy, the objective key it follows, and ascent (+1) or descent (-1)."""
+
+    name: str
+    policy: BoxPolicy
+    objective: str
+    sign: int
+    lr: float = 0.05
+    clip: float = 10.0
+    optimizer: torch.optim.Optimizer = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.sign not in (1, -1):
+            raise ValueError(f"player {self.name}: `sign` must be +1 (ascent) or -1 (descent)")
+        self.optimizer = torch.optim.Adam(
+            self.policy.parameters(), lr=self.lr, maximize=self.sign > 0
+        )
+
+
+@dataclass
+class SolveResult:
+    """Diagnostics of one solve: iterations, final objectives (with standard errors), gap."""
+
+    objective: float
+    values: dict
+    iterations: int
+    converged: bool
+    seconds: float
+    history: list = field(default_factory=list)
+    gap: float | None = None
+    restarts: int = 1
+
+
+Objectives = Callable[[], dict[str, torch.Tensor]]
+
+
+def gradient_play(
+    players: list[Player],
+    objectives: Objectives,
+    main: str,
+    iters: int = 100,
+    tol: float = 1e-4,
+    window: int = 10,
+) -> tuple[list[float], int, bool]:
+    """Simultaneous gradient play; returns (history of ``main``, iterations, converged)."""
+    require_int("iters", iters)
+    history: list[float] = []
+    for it in range(1, iters + 1):
+        vals = objectives()
+        grads = []
+        for pl in players:
+            params = list(pl.policy.parameters())
+            g = torch.autograd.grad(vals[pl.objective], params, retain_graph=True,
+                                    allow_unused=True)
+            grads.append([torch.zeros_like(p) if gi is None else gi for p, gi in zip(params, g,
+                                                                                      strict=True)])
+        history.append(float(vals[main].detach()))
+        for pl, g in zip(players, grads, strict=True):
+            for p, gi in zip(pl.policy.parameters(), g, strict=True):
+                p.grad = gi
+            torch.nn.utils.clip_grad_norm_(list(pl.policy.parameters()), pl.clip)
+            pl.optimizer.step()
+        if it > window:
+            old, new = history[-window - 1], history[-1]
+            if abs(new - old) <= tol * max(1.0, abs(old)):
+                return history, it, True
+    return history, iters, False
+
+
+def rectified(J_r: torch.Tensor, J_u: torch.Tensor, lam: float, b: float) -> torch.Tensor:
+    """The surrogate objective J_r - lam [b - J_u]_+ (eqn:surrogate)."""
+    return J_r - lam * torch.relu(b - J_u)
+
+
+def check_program(task, lam: float, b: float, beta: float | None = None) -> None:
+    """Reject lam < 0, b outside [0, H] (what J_u can reach) and beta <= 0, naming the value."""
+    require_float("lam", lam, low=0.0)
+    require_float("b", b, low=0.0, high=float(task.horizon))
+    if beta is not None:
+        require_float("beta", beta, low=0.0, low_open=True)
+
+
+def check_policies(task, policy: BoxPolicy, adversary: BoxPolicy, *etas: BoxPolicy) -> None:
+    """Check that each policy's input and output dimensions fit the task."""
+    p = task.state_dim
+    d = p + task.action_dim + task.adversary_dim
+    specs = [("policy", policy, p, task.action_dim), ("adversary", adversary, p, task.adversary_dim)]
+    specs += [(f"eta[{i}]", e, d, p) for i, e in enumerate(etas)]
+    for name, pol, din, dout in specs:
+        if pol.input_dim != din or pol.output_dim != dout:
+            raise ValueError(
+                f"{name} maps {pol.input_dim} -> {pol.output_dim}, but task {task.name!r} needs "
+                f"{din} -> {dout}"
+            )
+
+
+def _values(est: dict[str, Estimate]) -> dict:
+    return {k: {"value": float(v.value.detach()), "se": v.se} for k, v in est.items()}
+
+
+def _program(hm: HallucinatedModel, policy, adversary, etas: dict, lam: float, b: float,
+             joint: bool) -> Callable[[], dict[str, Estimate]]:
+    """Estimates J_r (with eta_r), J_u (with eta_u) and the rectified objective L."""
+
+    def evaluate() -> dict[str, Estimate]:
+        if joint:
+            J_r, J_u = hm.J(policy, adversary, etas["eta"])
+        else:
+            J_r, _ = hm.J(policy, adversary, etas["eta_r"])
+            _, J_u = hm.J(policy, adversary, etas["eta_u"])
+        L = rectified(J_r.value, J_u.value, lam, b)
+        return {"J_r": J_r, "J_u": J_u, "L": Estimate(L, math.nan)}
+
+    return evaluate
+
+
+def _as_objectives(evaluate: Callable[[], dict[str, Estimate]]) -> Objectives:
+    return lambda: {k: v.value for k, v in evaluate().items()}
+
+
+def _etas(task, etas: dict | None, joint: bool, make_eta) -> dict:
+    names = ["eta"] if joint else ["eta_r", "eta_u"]
+    if etas is None:
+        return {k: make_eta() for k in names}
+    if sorted(etas) != sorted(names):
+        raise ValueError(f"`etas` must have the keys {names}, got {sorted(etas)}")
+    return etas
+
+
+def solve_line9(
+    hm: HallucinatedModel,
+    policy: BoxPolicy,
+    adversary: BoxPolicy,
+    lam: float,
+    b: float,
+    etas: dict | None = None,
+    eta_mode: str = "separate",
+    iters: int = 100,
+    lr: float = 0.05,
+    gap_iters: int = 0,
+    **kw,
+) -> SolveResult:
+    """Line 9: pi_t in argmax_pi min_pibar ( J_r^(o) - lam [b - J_u^(o)]_+ ), in place.
+
+    ``policy`` ascends L, ``adversary`` descends it, and the optimistic etas ascend their
+    own objectives (separate mode: eta_r on J_r, eta_u on J_u; joint: one eta on L).
+    ``gap_iters > 0`` adds a gap estimate: max_pi L(., pibar) - min_pibar L(pi, .) from
+    best responses of each player against the other's final policy.
+    """
+    from gp_rhc.policies import eta_policy
+
+    task = hm.task
+    joint = _eta_mode(eta_mode)
+    check_program(task, lam, b, hm.beta)
+    etas = _etas(task, etas, joint, lambda: eta_policy(task))
+    check_policies(task, policy, adversary, *etas.values())
+    evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
+    players = [Player("policy", policy, "L", +1, lr), Player("adversary", adversary, "L", -1, lr)]
+    players += [Player(k, e, "L" if joint else "J" + k[3:], +1, lr) for k, e in etas.items()]
+    return _solve(players, evaluate, gap_iters, lr, policy, adversary, iters=iters, **kw)
+
+
+def solve_line10(
+    hm: HallucinatedModel,
+    policy: BoxPolicy,
+    adversary: BoxPolicy,
+    lam: float,
+    b: float,
+    etas: dict | None = None,
+    eta_mode: str = "separate",
+    iters: int = 100,
+    lr: float = 0.05,
+    **kw,
+) -> SolveResult:
+    """Line 10: pibar_t in argmin_pibar ( J_r^(p)(pi_t, .) - lam [b - J_u^(p)(pi_t, .)]_+ ).
+
+    ``policy`` (pi_t) is fixed; ``adversary`` descends L and the pessimistic etas descend
+    their own objectives (J^(p)_g = min_eta J_g).
+    """
+    from gp_rhc.policies import eta_policy
+
+    task = hm.task
+    joint = _eta_mode(eta_mode)
+    check_program(task, lam, b, hm.beta)
+    etas = _etas(task, etas, joint, lambda: eta_policy(task))
+    check_policies(task, policy, adversary, *etas.values())
+    evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
+    players = [Player("adversary", adversary, "L", -1, lr)]
+    players += [Player(k, e, "L" if joint else "J" + k[3:], -1, lr) for k, e in etas.items()]
+    return _solve(players, evaluate, 0, lr, policy, adversary, iters=iters, **kw)
+
+
+def _eta_mode(eta_mode: str) -> bool:
+    if eta_mode not in ETA_MODES:
+        raise ValueError(f"`eta_mode` must be one of {ETA_MODES}, got {eta_mode!r}")
+    return eta_mode == "joint"
+
+
+def _solve(players, evaluate, gap_iters, lr, policy, adversary, iters=100, tol=1e-4,
+           window=10) -> SolveResult:
+    t0 = time.perf_counter()
+    history, its, converged = gradient_play(players, _as_objectives(evaluate), "L", iters, tol,
+                                            window)
+    with torch.no_grad():
+        final = evaluate()
+    result = SolveResult(float(final["L"].value), _values(final), its, converged,
+                         time.perf_counter() - t0, history)
+    if gap_iters:
+        result.gap = _gap(players, evaluate, policy, adversary, gap_iters, lr)
+    return result
+
+
+def _gap(players, evaluate, policy, adversary, iters, lr) -> float:
+    """max_pi L(pi, pibar_final) - min_pibar L(pi_final, pibar), each by ``iters`` steps.
+
+    The other players (etas) keep following their own objectives. Works on copies, so the
+    solution itself is unchanged.
+    """
+    ends = []
+    for mover in (policy, adversary):
+        saved = [copy.deepcopy(pl.policy.state_dict()) for pl in players]
+        movers = [pl for pl in players if pl.policy is not (adversary if mover is policy else policy)]
+        fresh = [Player(pl.name, pl.policy, pl.objective, pl.sign, lr, pl.clip) for pl in movers]
+        gradient_play(fresh, _as_objectives(evaluate), "L", iters, tol=0.0)
+        with torch.no_grad():
+            ends.append(float(evaluate()["L"].value))
+        for pl, state in zip(players, saved, strict=True):
+            pl.policy.load_state_dict(state)
+    return ends[0] - ends[1]
+
+
+def best_response(
+    task,
+    policy: BoxPolicy,
+    adversary: BoxPolicy,
+    objective: str,
+    noise: CommonNoise,
+    iters: int = 300,
+    lr: float = 0.2,
+    restarts: int = 3,
+    generator: torch.Generator | None = None,
+) -> tuple[Estimate, BoxPolicy]:
+    """min_pibar J_g(f, pi, pibar) on the TRUE dynamics for fixed pi, g in {"J_r", "J_u"}.
+
+    Gradient descent on the adversary's parameters from its current value and
+    ``restarts - 1`` random starts; returns the best estimate (over the common noise) and
+    the adversary that attains it (a copy; ``adversary`` itself is not changed).
+    """
+    if objective not in ("J_r", "J_u"):
+        raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
+    gen = generator or torch.Generator().manual_seed(0)
+    best: tuple[Estimate, BoxPolicy] | None = None
+    for r in range(require_int("restarts", restarts)):
+        adv = copy.deepcopy(adversary)
+        if r > 0:
+            adv.randomize(gen)
+
+        def objectives(adv=adv):
+            J_r, J_u = true_J(task, policy, adv, noise)
+            return {"J_r": J_r.value, "J_u": J_u.value}
+
+        gradient_play([Player("adversary", adv, objective, -1, lr)], objectives, objective, iters)
+        with torch.no_grad():
+            est = dict(zip(("J_r", "J_u"), true_J(task, policy, adv, noise), strict=True))[objective]
+        if best is None or est.value < best[0].value:
+            best = (est, adv)
+    return best
+
+
+def hallucinated_value(
+    hm: HallucinatedModel,
+    policy: BoxPolicy,
+    adversary: BoxPolicy,
+    objective: str,
+    sense: str,
+    eta: BoxPolicy | None = None,
+    iters: int = 100,
+    lr: float = 0.1,
+) -> tuple[Estimate, BoxPolicy]:
+    """J^(o)_g = max_eta J_g(ftilde) (``sense="optimistic"``) or J^(p)_g = min_eta J_g(ftilde)
+    (``"pessimistic"``) for fixed (pi, pibar), by gradient play on eta alone (eqn:opt_def,
+    eqn:pes_def). Returns the estimate and the eta attaining it."""
+    from gp_rhc.policies import eta_policy
+
+    if objective not in ("J_r", "J_u"):
+        raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
+    if sense not in ("optimistic", "pessimistic"):
+        raise ValueError(f"`sense` must be 'optimistic' or 'pessimistic', got {sense!r}")
+    eta = eta_policy(hm.task) if eta is None else eta
+    check_policies(hm.task, policy, adversary, eta)
+    index = 0 if objective == "J_r" else 1
+
+    def objectives():
+        return {objective: hm.J(policy, adversary, eta)[index].value}
+
+    sign = 1 if sense == "optimistic" else -1
+    gradient_play([Player("eta", eta, objective, sign, lr)], objectives, objective, iters)
+    with torch.no_grad():
+        return hm.J(policy, adversary, eta)[index], eta

@@ -1,0 +1,130 @@
+"""Lines 9 and 10 of Algorithm 1: players, directions, diagnostics, and bad input."""
+
+import copy
+
+import pytest
+import torch
+
+from gp_rhc.envs import make
+from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
+from gp_rhc.solvers import Player, gradient_play, solve_line9, solve_line10
+
+from .planning_helpers import hallucinated
+
+LAM = 5.0
+
+
+@pytest.fixture(scope="module")
+def setup():
+    task = make("linear")
+    return task, hallucinated(task, n_data=80, beta=1.0, n=8)
+
+
+def values(hm, pi, adv, etas, b):
+    J_r, _ = hm.J(pi, adv, etas["eta_r"])
+    _, J_u = hm.J(pi, adv, etas["eta_u"])
+    return float(J_r.value), float(J_u.value), float(J_r.value - LAM * max(0.0, b - float(J_u.value)))
+
+
+def fresh(task, seed):
+    g = torch.Generator().manual_seed(seed)
+    pi = agent_policy(task).randomize(g)
+    adv = adversary_policy(task).randomize(g)
+    etas = {"eta_r": eta_policy(task).randomize(g, 0.1), "eta_u": eta_policy(task).randomize(g, 0.1)}
+    return pi, adv, etas
+
+
+@pytest.mark.parametrize("line", [9, 10])
+@pytest.mark.parametrize("mover", ["policy", "adversary", "eta_r", "eta_u"])
+def test_each_player_moves_its_own_objective_the_right_way(setup, line, mover):
+    """One small step of one player alone: line 9's policy and etas ascend, its adversary
+    descends; line 10's adversary and etas descend; line 10's policy does not move."""
+    task, hm = setup
+    b = 25.0  # active constraint: the penalty term matters
+    pi, adv, etas = fresh(task, 3)
+    before = values(hm, pi, adv, etas, b)
+    solve = solve_line9 if line == 9 else solve_line10
+    frozen = {"policy": pi, "adversary": adv, **etas}
+    saved = {k: copy.deepcopy(v.state_dict()) for k, v in frozen.items()}
+    solve(hm, pi, adv, LAM, b, etas=etas, iters=1, lr=1e-3)
+    for name, pol in frozen.items():  # undo every move but the mover's
+        if name != mover:
+            pol.load_state_dict(saved[name])
+    moved = any(
+        not torch.equal(a, saved[mover][k]) for k, a in frozen[mover].state_dict().items()
+    )
+    after = values(hm, pi, adv, etas, b)
+    index = {"policy": 2, "adversary": 2, "eta_r": 0, "eta_u": 1}[mover]
+    direction = +1 if line == 9 and mover != "adversary" else -1
+    if line == 10 and mover == "policy":
+        assert not moved
+        return
+    assert moved
+    assert direction * (after[index] - before[index]) > 0, (before, after)
+
+
+def test_eta_u_follows_J_u_even_when_the_penalty_is_off(setup):
+    """With lam = 0 the program's objective ignores J_u, yet eta_u still ascends J_u: its
+    gradient comes from its own objective, not from the program's."""
+    task, hm = setup
+    pi, adv, etas = fresh(task, 4)
+    before = float(hm.J(pi, adv, etas["eta_u"])[1].value)
+    solve_line9(hm, pi, adv, 0.0, 10.0, etas=etas, iters=5, lr=0.05)
+    assert float(hm.J(pi, adv, etas["eta_u"])[1].value) > before
+
+
+def test_line9_reports_iterations_objective_and_gap(setup):
+    task, hm = setup
+    pi, adv, etas = fresh(task, 5)
+    res = solve_line9(hm, pi, adv, LAM, 20.0, etas=etas, iters=30, gap_iters=15)
+    assert 1 <= res.iterations <= 30 and len(res.history) == res.iterations
+    assert set(res.values) == {"J_r", "J_u", "L"} and res.values["J_r"]["se"] > 0
+    assert res.gap is not None and res.gap > -0.5  # best responses of each side, roughly >= 0
+    print(f"line 9: {res.iterations} iterations, L = {res.objective:.3f}, gap {res.gap:.3f}")
+
+
+def test_joint_eta_mode_uses_one_eta(setup):
+    task, hm = setup
+    pi, adv, _ = fresh(task, 6)
+    eta = eta_policy(task)
+    res = solve_line10(hm, pi, adv, LAM, 20.0, etas={"eta": eta}, eta_mode="joint", iters=5)
+    assert res.iterations == 5 and eta.vector().abs().sum() > 0
+
+
+def test_stopping_rule_stops_a_converged_play():
+    x = torch.nn.Parameter(torch.tensor([3.0], dtype=torch.float64))
+
+    class P(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.x = x
+
+    hist, its, converged = gradient_play(
+        [Player("x", P(), "f", -1, lr=0.5)], lambda: {"f": (x**2).sum()}, "f", iters=500,
+        tol=1e-8, window=5,
+    )
+    assert converged and its < 500 and hist[-1] < 1e-6
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        (dict(lam=-1.0), r"`lam` must be a finite number in \[0.0"),
+        (dict(b=31.0), r"`b` must be a finite number in \[0.0, 30.0\]"),
+        (dict(eta_mode="shared"), "`eta_mode` must be one of"),
+        (dict(etas={"eta": None}), r"`etas` must have the keys \['eta_r', 'eta_u'\]"),
+    ],
+)
+def test_bad_program_input(setup, kw, message):
+    task, hm = setup
+    pi, adv, _ = fresh(task, 7)
+    args = dict(lam=1.0, b=10.0) | kw
+    with pytest.raises(ValueError, match=message):
+        solve_line9(hm, pi, adv, args.pop("lam"), args.pop("b"), iters=1, **args)
+
+
+def test_mismatched_policy_dimensions(setup):
+    task, hm = setup
+    pend = make("pendulum")
+    with pytest.raises(ValueError, match=r"adversary maps 2 -> 2, but task 'linear' needs 2 -> 1"):
+        solve_line10(hm, agent_policy(task), adversary_policy(pend), 1.0, 10.0, iters=1)
