@@ -43,13 +43,18 @@ class CommonNoise:
     def draw(cls, task, n: int, generator: torch.Generator) -> CommonNoise:
         require_int("n", n)
         s0 = task.initial_state(n, generator)
-        steps = torch.randn(n, task.horizon, task.state_dim, generator=generator,
-                            dtype=torch.float64)
+        steps = torch.randn(
+            n, task.horizon, task.state_dim, generator=generator, dtype=torch.float64
+        )
         return cls(s0, steps)
 
     @property
     def n(self) -> int:
-        return self.s0.shape[0]
+        return self.s0.shape[-2]
+
+    def stacked(self, K: int) -> CommonNoise:
+        """The same draws for K stacked rollouts: s0 [K, n, p], steps shared."""
+        return CommonNoise(self.s0.expand(K, *self.s0.shape[-2:]), self.steps)
 
 
 @dataclass
@@ -63,7 +68,7 @@ class Timings:
 
 
 def rollout_sums(task, policy, adversary, step, noise: CommonNoise):
-    """Per-episode sums (J_r samples [n], J_u samples [n]) of a rollout with s' = step(s, a, abar, h).
+    """Per-episode sums (J_r, J_u samples [..., n]) of a rollout with s' = step(s, a, abar, h).
 
     ``step`` returns the next state; it is the true f plus noise, or the hallucinated
     model. Inputs are validated once per step (shapes, finiteness, boxes).
@@ -102,7 +107,9 @@ class HallucinatedModel:
     given). ``timings`` accumulates prediction time for the benchmarks.
     """
 
-    def __init__(self, task, model, beta: float, noise: CommonNoise, noise_std: float | None = None):
+    def __init__(
+        self, task, model, beta: float, noise: CommonNoise, noise_std: float | None = None
+    ):
         self.beta = require_float("beta", beta, low=0.0, low_open=True)
         d = task.state_dim + task.action_dim + task.adversary_dim
         if model.input_dim != d or model.output_dim != task.state_dim:

@@ -3,22 +3,24 @@
 pi* solves max_pi min_pibar J_r(f, pi, pibar) s.t. min_pibar J_u(f, pi, pibar) >= b within a
 policy class. The two inner minima may pick different adversaries (the paper's point), so
 the gradient oracle keeps two adversaries, one per objective, and a penalty lam_o on the
-constraint; its answer is then re-evaluated by best responses with restarts. For affine
+constraint. It plays on two time scales: ``inner`` adversary steps per policy step, so the
+policy follows (by Danskin's theorem) the gradient of its robust objective at the current
+best responses. Its answer is then re-evaluated by best responses with restarts. For affine
 classes of 1-2 parameters, the grid solver evaluates every (agent, adversary) pair of a
 parameter grid at once and solves both minima and the constrained maximum exactly on it.
 """
 
 from __future__ import annotations
 
-import copy
 import itertools
+import math
 from dataclasses import dataclass
 
 import torch
 
-from gp_rhc.hallucination import CommonNoise, Estimate, true_J, true_step, rollout_sums
-from gp_rhc.policies import AffinePolicy, BoxPolicy
-from gp_rhc.solvers import Player, best_response, check_program, gradient_play, rectified
+from gp_rhc.hallucination import CommonNoise, Estimate, rollout_sums, true_step
+from gp_rhc.policies import AffinePolicy, BoxPolicy, Population
+from gp_rhc.solvers import Player, best_responses, check_program, play_round, rectified
 from gp_rhc.validation import require_int
 
 
@@ -39,41 +41,57 @@ def oracle_pi_star(
     adversary: BoxPolicy,
     b: float,
     noise: CommonNoise,
-    penalty: float = 100.0,
-    iters: int = 300,
-    restarts: int = 3,
-    br_restarts: int = 3,
-    lr: float = 0.05,
+    penalty: float = 5.0,
+    iters: int = 200,
+    inner: int = 2,
+    restarts: int = 16,
+    spread: float = 4.0,
+    br_restarts: int = 6,
+    lr: float = 0.1,
     tolerance: float = 1e-6,
     generator: torch.Generator | None = None,
 ) -> Oracle:
     """The oracle pi* for eqn:opt in the class of ``policy`` on the true f.
 
-    Each restart plays pi (ascending J_r(pi, pibar_r) - penalty [b - J_u(pi, pibar_u)]_+)
-    against pibar_r (descending J_r) and pibar_u (descending J_u); the result is scored by
-    best responses; feasible answers (robust J_u >= b - tolerance) beat infeasible ones,
-    then the larger robust reward wins.
+    ``restarts`` agents (``policy`` itself and random N(0, spread^2) draws), each with its
+    own pibar_r and pibar_u, play in one batched rollout: every agent ascends its own
+    J_r(pi, pibar_r) - penalty [b - J_u(pi, pibar_u)]_+ one step after ``inner`` steps of
+    its adversaries (pibar_r descending J_r, pibar_u descending J_u). Every candidate is
+    then scored by best responses with restarts: the feasible one (robust J_u >= b -
+    tolerance) of largest robust reward wins, else the least infeasible.
     """
     check_program(task, penalty, b)
     gen = generator or torch.Generator().manual_seed(0)
+    K = require_int("restarts", restarts)
+    agents = Population(policy, K, gen, spread)
+    adv_r, adv_u = Population(adversary, K), Population(adversary, K)
+    batch = noise.stacked(2 * K)  # rollouts 0..K-1: agent k vs adv_r[k]; K..2K-1: vs adv_u[k]
+
+    def adversaries(s: torch.Tensor) -> torch.Tensor:
+        return torch.cat([adv_r(s[:K]), adv_u(s[K:])])
+
+    def objectives():
+        J_r, J_u = rollout_sums(task, agents, adversaries, true_step(task, batch), batch)
+        J_r, J_u = J_r[:K].mean(-1), J_u[K:].mean(-1)  # [K] each
+        L = rectified(J_r, J_u, penalty, b)
+        return {"L": L.sum(), "J_r": J_r.sum(), "J_u": J_u.sum(), "each": L.detach()}
+
+    inf = math.inf
+    agent_players = [Player("policies", agents, "L", +1, lr, clip=inf)]
+    adversary_players = [
+        Player("adversaries_r", adv_r, "J_r", -1, 2 * lr, clip=inf),
+        Player("adversaries_u", adv_u, "J_u", -1, 2 * lr, clip=inf),
+    ]
+    for _ in range(require_int("iters", iters)):
+        for _ in range(inner):
+            play_round(adversary_players, objectives())
+        play_round(agent_players, objectives())
+    kw = dict(restarts=br_restarts, generator=gen)
+    R, _ = best_responses(task, agents, adversary, "J_r", noise, **kw)
+    U, _ = best_responses(task, agents, adversary, "J_u", noise, **kw)
     best: Oracle | None = None
-    for r in range(require_int("restarts", restarts)):
-        pi, adv_r, adv_u = (copy.deepcopy(p) for p in (policy, adversary, adversary))
-        if r > 0:
-            pi.randomize(gen)
-
-        def objectives(pi=pi, adv_r=adv_r, adv_u=adv_u):
-            J_r, _ = true_J(task, pi, adv_r, noise)
-            _, J_u = true_J(task, pi, adv_u, noise)
-            L = rectified(J_r.value, J_u.value, penalty, b)
-            return {"L": L, "J_r": J_r.value, "J_u": J_u.value}
-
-        players = [Player("policy", pi, "L", +1, lr), Player("adversary_r", adv_r, "J_r", -1, lr),
-                   Player("adversary_u", adv_u, "J_u", -1, lr)]
-        gradient_play(players, objectives, "L", iters)
-        R, _ = best_response(task, pi, adv_r, "J_r", noise, restarts=br_restarts, generator=gen)
-        U, _ = best_response(task, pi, adv_u, "J_u", noise, restarts=br_restarts, generator=gen)
-        cand = Oracle(pi, R, U, float(U.value) >= b - tolerance, b)
+    for k in range(K):
+        cand = Oracle(agents.member(k), R[k], U[k], float(U[k].value) >= b - tolerance, b)
         if best is None or _better(cand, best):
             best = cand
     return best
@@ -134,10 +152,10 @@ def grid_solution(
     noise: CommonNoise,
 ) -> GridSolution:
     """J_r and J_u on the true f for every (agent, adversary) parameter pair, in one batch."""
-    Ka, Kb, n = len(agent_thetas), len(adversary_thetas), noise.n
+    Ka, Kb = len(agent_thetas), len(adversary_thetas)
     th_a = agent_thetas.repeat_interleave(Kb, 0)  # [Ka*Kb, Pa]
     th_b = adversary_thetas.repeat(Ka, 1)
-    batch = CommonNoise(noise.s0.expand(Ka * Kb, n, task.state_dim), noise.steps)
+    batch = noise.stacked(Ka * Kb)
     with torch.no_grad():
         J_r, J_u = rollout_sums(
             task,
@@ -146,5 +164,6 @@ def grid_solution(
             true_step(task, batch),
             batch,
         )
-    return GridSolution(agent_thetas, adversary_thetas, J_r.mean(-1).reshape(Ka, Kb),
-                        J_u.mean(-1).reshape(Ka, Kb))
+    return GridSolution(
+        agent_thetas, adversary_thetas, J_r.mean(-1).reshape(Ka, Kb), J_u.mean(-1).reshape(Ka, Kb)
+    )

@@ -10,6 +10,7 @@ feature subset (``features=[]`` a constant, ``features=[0]`` a gain on one state
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -39,7 +40,8 @@ class BoxPolicy(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.input_dim:
             raise ValueError(
-                f"{type(self).__name__} expects inputs [..., {self.input_dim}], got {tuple(x.shape)}"
+                f"{type(self).__name__} expects inputs [..., {self.input_dim}], "
+                f"got {tuple(x.shape)}"
             )
         return self.box_mid + self.box_half * torch.tanh(self.pre_squash(x))
 
@@ -109,7 +111,9 @@ class AffinePolicy(BoxPolicy):
 class RBFPolicy(BoxPolicy):
     """g(x) = W phi(x) + c, phi_i(x) = exp(-||x - c_i||^2 / 2 l^2) on fixed centres."""
 
-    def __init__(self, input_dim: int, low, high, centers: torch.Tensor, lengthscale: float) -> None:
+    def __init__(
+        self, input_dim: int, low, high, centers: torch.Tensor, lengthscale: float
+    ) -> None:
         super().__init__(input_dim, low, high)
         centers = torch.as_tensor(centers, dtype=torch.float64)
         if centers.dim() != 2 or centers.shape[1] != input_dim:
@@ -178,3 +182,58 @@ def eta_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
     d = task.state_dim + task.action_dim + task.adversary_dim
     ones = torch.ones(task.state_dim, dtype=torch.float64)
     return make_policy(kind, d, -ones, ones, **kw)
+
+
+class Population(nn.Module):
+    """K independent copies of a policy, run on a stack of K rollouts (restarts at once).
+
+    ``forward`` maps s [m*K, ..., d] (m groups of K) so that rollout k of each group uses
+    member k. Affine policies are vectorised (one [K, P] parameter; Adam is elementwise,
+    so members stay independent); other classes fall back to a list of copies. Member 0
+    starts at ``policy``'s parameters (the first ``keep`` members), the others at
+    N(0, spread^2) draws.
+    """
+
+    def __init__(
+        self,
+        policy: BoxPolicy,
+        K: int,
+        generator: torch.Generator | None = None,
+        spread: float = 0.0,
+        keep: int = 1,
+    ) -> None:
+        super().__init__()
+        self.K = require_int("K", K)
+        self._base = [copy.deepcopy(policy)]  # a list, so its parameters are not registered
+        thetas = policy.vector().expand(K, -1).clone()
+        if keep < K and spread > 0:
+            thetas[keep:] = spread * torch.randn(
+                K - keep, thetas.shape[1], generator=generator, dtype=torch.float64
+            )
+        if isinstance(policy, AffinePolicy):
+            self.theta = nn.Parameter(thetas)
+            self.members = None
+        else:
+            self.members = nn.ModuleList(copy.deepcopy(policy) for _ in range(K))
+            for member, theta in zip(self.members, thetas, strict=True):
+                member.set_vector(theta)
+
+    def _group(self, s: torch.Tensor) -> torch.Tensor:
+        if self.members is None:
+            return self._base[0].evaluate(self.theta, s)
+        return torch.stack([m(s[k]) for k, m in enumerate(self.members)])
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        if s.shape[0] % self.K:
+            raise ValueError(
+                f"population of {self.K} needs s [m * {self.K}, ...], got {tuple(s.shape)}"
+            )
+        return torch.cat([self._group(g) for g in s.split(self.K)])
+
+    def member(self, k: int) -> BoxPolicy:
+        """Member k as a standalone policy (a copy)."""
+        if self.members is not None:
+            return copy.deepcopy(self.members[k])
+        out = copy.deepcopy(self._base[0])
+        out.set_vector(self.theta[k].detach())
+        return out

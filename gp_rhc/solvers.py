@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from gp_rhc.hallucination import CommonNoise, Estimate, HallucinatedModel, true_J
+from gp_rhc.hallucination import CommonNoise, Estimate, HallucinatedModel
 from gp_rhc.policies import BoxPolicy
 from gp_rhc.validation import require_float, require_int
 
@@ -69,6 +69,22 @@ class SolveResult:
 Objectives = Callable[[], dict[str, torch.Tensor]]
 
 
+def play_round(players: list[Player], vals: dict[str, torch.Tensor]) -> None:
+    """One simultaneous step: each player's gradient of its own objective, then all steps."""
+    grads = []
+    for pl in players:
+        params = list(pl.policy.parameters())
+        g = torch.autograd.grad(vals[pl.objective], params, retain_graph=True, allow_unused=True)
+        grads.append(
+            [torch.zeros_like(p) if gi is None else gi for p, gi in zip(params, g, strict=True)]
+        )
+    for pl, g in zip(players, grads, strict=True):
+        for p, gi in zip(pl.policy.parameters(), g, strict=True):
+            p.grad = gi
+        torch.nn.utils.clip_grad_norm_(list(pl.policy.parameters()), pl.clip)
+        pl.optimizer.step()
+
+
 def gradient_play(
     players: list[Player],
     objectives: Objectives,
@@ -82,19 +98,8 @@ def gradient_play(
     history: list[float] = []
     for it in range(1, iters + 1):
         vals = objectives()
-        grads = []
-        for pl in players:
-            params = list(pl.policy.parameters())
-            g = torch.autograd.grad(vals[pl.objective], params, retain_graph=True,
-                                    allow_unused=True)
-            grads.append([torch.zeros_like(p) if gi is None else gi for p, gi in zip(params, g,
-                                                                                      strict=True)])
         history.append(float(vals[main].detach()))
-        for pl, g in zip(players, grads, strict=True):
-            for p, gi in zip(pl.policy.parameters(), g, strict=True):
-                p.grad = gi
-            torch.nn.utils.clip_grad_norm_(list(pl.policy.parameters()), pl.clip)
-            pl.optimizer.step()
+        play_round(players, vals)
         if it > window:
             old, new = history[-window - 1], history[-1]
             if abs(new - old) <= tol * max(1.0, abs(old)):
@@ -119,7 +124,10 @@ def check_policies(task, policy: BoxPolicy, adversary: BoxPolicy, *etas: BoxPoli
     """Check that each policy's input and output dimensions fit the task."""
     p = task.state_dim
     d = p + task.action_dim + task.adversary_dim
-    specs = [("policy", policy, p, task.action_dim), ("adversary", adversary, p, task.adversary_dim)]
+    specs = [
+        ("policy", policy, p, task.action_dim),
+        ("adversary", adversary, p, task.adversary_dim),
+    ]
     specs += [(f"eta[{i}]", e, d, p) for i, e in enumerate(etas)]
     for name, pol, din, dout in specs:
         if pol.input_dim != din or pol.output_dim != dout:
@@ -133,8 +141,9 @@ def _values(est: dict[str, Estimate]) -> dict:
     return {k: {"value": float(v.value.detach()), "se": v.se} for k, v in est.items()}
 
 
-def _program(hm: HallucinatedModel, policy, adversary, etas: dict, lam: float, b: float,
-             joint: bool) -> Callable[[], dict[str, Estimate]]:
+def _program(
+    hm: HallucinatedModel, policy, adversary, etas: dict, lam: float, b: float, joint: bool
+) -> Callable[[], dict[str, Estimate]]:
     """Estimates J_r (with eta_r), J_u (with eta_u) and the rectified objective L."""
 
     def evaluate() -> dict[str, Estimate]:
@@ -231,15 +240,18 @@ def _eta_mode(eta_mode: str) -> bool:
     return eta_mode == "joint"
 
 
-def _solve(players, evaluate, gap_iters, lr, policy, adversary, iters=100, tol=1e-4,
-           window=10) -> SolveResult:
+def _solve(
+    players, evaluate, gap_iters, lr, policy, adversary, iters=100, tol=1e-4, window=10
+) -> SolveResult:
     t0 = time.perf_counter()
-    history, its, converged = gradient_play(players, _as_objectives(evaluate), "L", iters, tol,
-                                            window)
+    history, its, converged = gradient_play(
+        players, _as_objectives(evaluate), "L", iters, tol, window
+    )
     with torch.no_grad():
         final = evaluate()
-    result = SolveResult(float(final["L"].value), _values(final), its, converged,
-                         time.perf_counter() - t0, history)
+    result = SolveResult(
+        float(final["L"].value), _values(final), its, converged, time.perf_counter() - t0, history
+    )
     if gap_iters:
         result.gap = _gap(players, evaluate, policy, adversary, gap_iters, lr)
     return result
@@ -254,7 +266,9 @@ def _gap(players, evaluate, policy, adversary, iters, lr) -> float:
     ends = []
     for mover in (policy, adversary):
         saved = [copy.deepcopy(pl.policy.state_dict()) for pl in players]
-        movers = [pl for pl in players if pl.policy is not (adversary if mover is policy else policy)]
+        movers = [
+            pl for pl in players if pl.policy is not (adversary if mover is policy else policy)
+        ]
         fresh = [Player(pl.name, pl.policy, pl.objective, pl.sign, lr, pl.clip) for pl in movers]
         gradient_play(fresh, _as_objectives(evaluate), "L", iters, tol=0.0)
         with torch.no_grad():
@@ -264,42 +278,62 @@ def _gap(players, evaluate, policy, adversary, iters, lr) -> float:
     return ends[0] - ends[1]
 
 
-def best_response(
+def best_responses(
     task,
-    policy: BoxPolicy,
+    policies,
     adversary: BoxPolicy,
     objective: str,
     noise: CommonNoise,
-    iters: int = 300,
+    iters: int = 200,
     lr: float = 0.2,
-    restarts: int = 3,
+    restarts: int = 6,
+    spread: float = 3.0,
     generator: torch.Generator | None = None,
-) -> tuple[Estimate, BoxPolicy]:
-    """min_pibar J_g(f, pi, pibar) on the TRUE dynamics for fixed pi, g in {"J_r", "J_u"}.
+) -> tuple[list[Estimate], list[BoxPolicy]]:
+    """min_pibar J_g(f, pi_k, pibar) on the TRUE dynamics for each member pi_k of a
+    :class:`~gp_rhc.policies.Population`, g in {"J_r", "J_u"}, all in one batched rollout.
 
-    Gradient descent on the adversary's parameters from its current value and
-    ``restarts - 1`` random starts; returns the best estimate (over the common noise) and
-    the adversary that attains it (a copy; ``adversary`` itself is not changed).
+    Each member gets ``restarts`` adversaries: one from ``adversary``'s parameters and
+    the rest drawn N(0, spread^2) (wide, so saturated corners of the box are reached: J_g
+    is often multi-modal in the adversary); gradient descent on all of them, then the
+    best per member. Returns the estimates over the common noise and the adversaries.
     """
+    from gp_rhc.hallucination import rollout_sums, true_step
+    from gp_rhc.policies import Population
+
     if objective not in ("J_r", "J_u"):
         raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
     gen = generator or torch.Generator().manual_seed(0)
-    best: tuple[Estimate, BoxPolicy] | None = None
-    for r in range(require_int("restarts", restarts)):
-        adv = copy.deepcopy(adversary)
-        if r > 0:
-            adv.randomize(gen)
+    K, R = policies.K, require_int("restarts", restarts)
+    advs = Population(adversary, K * R, gen, spread, keep=K)  # member r*K + k faces pi_k
+    batch = noise.stacked(K * R)
+    index = 0 if objective == "J_r" else 1
 
-        def objectives(adv=adv):
-            J_r, J_u = true_J(task, policy, adv, noise)
-            return {"J_r": J_r.value, "J_u": J_u.value}
+    def samples() -> torch.Tensor:  # [K * R, n]
+        return rollout_sums(task, policies, advs, true_step(task, batch), batch)[index]
 
-        gradient_play([Player("adversary", adv, objective, -1, lr)], objectives, objective, iters)
-        with torch.no_grad():
-            est = dict(zip(("J_r", "J_u"), true_J(task, policy, adv, noise), strict=True))[objective]
-        if best is None or est.value < best[0].value:
-            best = (est, adv)
-    return best
+    gradient_play(
+        [Player("adversaries", advs, "sum", -1, lr, clip=math.inf)],
+        lambda: {"sum": samples().mean(-1).sum()},
+        "sum",
+        iters,
+        tol=1e-6,
+    )
+    with torch.no_grad():
+        J = samples()
+    best = J.mean(-1).reshape(R, K).argmin(0)  # [K]: the restart r of each member
+    js = [int(r) * K + k for k, r in enumerate(best.tolist())]
+    return [Estimate.of(J[j]) for j in js], [advs.member(j) for j in js]
+
+
+def best_response(
+    task, policy: BoxPolicy, adversary: BoxPolicy, objective: str, noise: CommonNoise, **kw
+) -> tuple[Estimate, BoxPolicy]:
+    """min_pibar J_g(f, pi, pibar) on the true f for one fixed pi (see :func:`best_responses`)."""
+    from gp_rhc.policies import Population
+
+    (est,), (adv,) = best_responses(task, Population(policy, 1), adversary, objective, noise, **kw)
+    return est, adv
 
 
 def hallucinated_value(

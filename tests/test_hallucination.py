@@ -58,8 +58,10 @@ def test_optimistic_above_mean_above_pessimistic(linear, objective):
     mean = float(hm.J(pi, adv, eta_policy(linear))[k].value)  # eta = 0
     opt, _ = hallucinated_value(hm, pi, adv, objective, "optimistic", iters=60)
     pes, _ = hallucinated_value(hm, pi, adv, objective, "pessimistic", iters=60)
-    print(f"{objective}: pessimistic {float(pes.value):.3f} <= mean {mean:.3f} <= "
-          f"optimistic {float(opt.value):.3f}")
+    print(
+        f"{objective}: pessimistic {float(pes.value):.3f} <= mean {mean:.3f} <= "
+        f"optimistic {float(opt.value):.3f}"
+    )
     assert float(pes.value) < mean < float(opt.value)
 
 

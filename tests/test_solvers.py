@@ -23,14 +23,21 @@ def setup():
 def values(hm, pi, adv, etas, b):
     J_r, _ = hm.J(pi, adv, etas["eta_r"])
     _, J_u = hm.J(pi, adv, etas["eta_u"])
-    return float(J_r.value), float(J_u.value), float(J_r.value - LAM * max(0.0, b - float(J_u.value)))
+    return (
+        float(J_r.value),
+        float(J_u.value),
+        float(J_r.value - LAM * max(0.0, b - float(J_u.value))),
+    )
 
 
 def fresh(task, seed):
     g = torch.Generator().manual_seed(seed)
     pi = agent_policy(task).randomize(g)
     adv = adversary_policy(task).randomize(g)
-    etas = {"eta_r": eta_policy(task).randomize(g, 0.1), "eta_u": eta_policy(task).randomize(g, 0.1)}
+    etas = {
+        "eta_r": eta_policy(task).randomize(g, 0.1),
+        "eta_u": eta_policy(task).randomize(g, 0.1),
+    }
     return pi, adv, etas
 
 
@@ -50,9 +57,7 @@ def test_each_player_moves_its_own_objective_the_right_way(setup, line, mover):
     for name, pol in frozen.items():  # undo every move but the mover's
         if name != mover:
             pol.load_state_dict(saved[name])
-    moved = any(
-        not torch.equal(a, saved[mover][k]) for k, a in frozen[mover].state_dict().items()
-    )
+    moved = any(not torch.equal(a, saved[mover][k]) for k, a in frozen[mover].state_dict().items())
     after = values(hm, pi, adv, etas, b)
     index = {"policy": 2, "adversary": 2, "eta_r": 0, "eta_u": 1}[mover]
     direction = +1 if line == 9 and mover != "adversary" else -1
@@ -100,8 +105,12 @@ def test_stopping_rule_stops_a_converged_play():
             self.x = x
 
     hist, its, converged = gradient_play(
-        [Player("x", P(), "f", -1, lr=0.5)], lambda: {"f": (x**2).sum()}, "f", iters=500,
-        tol=1e-8, window=5,
+        [Player("x", P(), "f", -1, lr=0.5)],
+        lambda: {"f": (x**2).sum()},
+        "f",
+        iters=500,
+        tol=1e-8,
+        window=5,
     )
     assert converged and its < 500 and hist[-1] < 1e-6
 

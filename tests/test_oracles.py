@@ -1,0 +1,99 @@
+"""Ground-truth oracles against exact grid solutions (noise-free tasks: J is exact).
+
+Tolerances: best responses within 0.01 of the grid minimum (grid step 0.1 in the
+adversary's parameter, |d tanh| <= 0.1 per step); the oracle's robust reward within 0.05
+of the grid's pi* (grid optimum interior; grid step 0.075 in one parameter, 0.4 in two).
+"""
+
+import pytest
+import torch
+
+from gp_rhc.envs import make
+from gp_rhc.hallucination import CommonNoise
+from gp_rhc.oracles import grid_solution, oracle_pi_star, parameter_grid
+from gp_rhc.policies import adversary_policy, agent_policy
+from gp_rhc.solvers import best_response
+
+ADV_GRID = torch.linspace(-6, 6, 121)
+
+
+def setting(name, agent_features, **overrides):
+    task = make(name, noise_std=0.0, **overrides)
+    pi = agent_policy(task, features=agent_features)
+    adv = adversary_policy(task, features=[])  # a constant push: one parameter
+    noise = CommonNoise.draw(task, 1, torch.Generator().manual_seed(0))
+    return task, pi, adv, noise
+
+
+@pytest.mark.parametrize("name", ["linear", "misaligned", "rkhs"])
+@pytest.mark.parametrize("objective", ["J_r", "J_u"])
+def test_best_response_matches_the_grid(name, objective):
+    task, pi, adv, noise = setting(name, [0])
+    pi.randomize(torch.Generator().manual_seed(1), scale=1.0)
+    est, _ = best_response(task, pi, adv, objective, noise)
+    grid = grid_solution(task, pi, adv, pi.vector()[None], parameter_grid(adv, ADV_GRID), noise)
+    J = grid.J_r if objective == "J_r" else grid.J_u
+    print(f"{name} {objective}: gradient {float(est.value):.4f}, grid {float(J.min()):.4f}")
+    assert float(est.value) == pytest.approx(float(J.min()), abs=0.01)
+
+
+def test_oracle_matches_the_grid_on_the_rkhs_world():
+    task, pi, adv, noise = setting("rkhs", [])
+    b = 4.49
+    grid = grid_solution(
+        task,
+        pi,
+        adv,
+        parameter_grid(pi, torch.linspace(-6, 6, 161)),
+        parameter_grid(adv, ADV_GRID),
+        noise,
+    )
+    i, R_grid, U_grid, feasible = grid.oracle(b)
+    assert feasible and abs(float(grid.agent_thetas[i, 0])) < 5  # interior optimum
+    oracle = oracle_pi_star(task, pi, adv, b, noise)
+    print(
+        f"rkhs: grid R* {R_grid:.4f} (U {U_grid:.4f}), gradient R "
+        f"{float(oracle.robust_reward.value):.4f} (U {float(oracle.robust_utility.value):.4f})"
+    )
+    assert oracle.feasible
+    assert float(oracle.robust_reward.value) == pytest.approx(R_grid, abs=0.05)
+
+
+def test_oracle_with_two_agent_parameters_reaches_the_grid_optimum():
+    task, pi, adv, noise = setting("linear", [0], horizon=15, b=0.0)
+    b = 12.0
+    grid = grid_solution(
+        task,
+        pi,
+        adv,
+        parameter_grid(pi, torch.linspace(-12, 12, 61)),
+        parameter_grid(adv, ADV_GRID),
+        noise,
+    )
+    i, R_grid, _, feasible = grid.oracle(b)
+    assert feasible and float(grid.robust_reward.max()) > R_grid + 0.5  # the constraint binds
+    assert grid.agent_thetas[i].abs().max() < 12  # interior optimum
+    oracle = oracle_pi_star(task, pi, adv, b, noise)
+    print(f"linear: grid R* {R_grid:.4f}, gradient R {float(oracle.robust_reward.value):.4f}")
+    assert oracle.feasible
+    assert float(oracle.robust_reward.value) == pytest.approx(R_grid, abs=0.05)
+
+
+def test_misaligned_task_needs_two_adversaries_at_the_oracle():
+    """At the oracle's policy the reward-worst and utility-worst adversaries differ."""
+    task, pi, adv, noise = setting("misaligned", [0], horizon=15, b=0.0)
+    oracle = oracle_pi_star(task, pi, adv, 12.0, noise, iters=60, restarts=8)
+    grid = grid_solution(
+        task, pi, adv, oracle.policy.vector()[None], parameter_grid(adv, ADV_GRID), noise
+    )
+    push_r = float(ADV_GRID[grid.J_r[0].argmin()])
+    push_u = float(ADV_GRID[grid.J_u[0].argmin()])
+    assert push_r < 0 < push_u
+
+
+def test_oracle_bad_input():
+    task, pi, adv, noise = setting("rkhs", [])
+    with pytest.raises(ValueError, match=r"`b` must be a finite number in \[0.0, 10.0\]"):
+        oracle_pi_star(task, pi, adv, 11.0, noise)
+    with pytest.raises(ValueError, match="grid solutions are for 1-2 parameter classes"):
+        parameter_grid(agent_policy(make("linear")), ADV_GRID)
