@@ -121,23 +121,41 @@ class HallucinatedModel:
         self.noise_std = task.noise_std if noise_std is None else float(noise_std)
         self.timings = Timings()
 
-    def step(self, eta):
+    def step(self, eta, noise: CommonNoise | None = None):
         """The transition s' = s + mu + beta eta(z) sigma + noise for one eta policy."""
+        noise = self.noise if noise is None else noise
 
         def step(s, a, abar, h):
             z = torch.cat([s, a, abar], -1)
             t0 = time.perf_counter()
             mu, sigma = self.model.predict(z)
             self.timings.add("gp_prediction", t0)
-            return s + mu + self.beta * eta(z) * sigma + self.noise_std * self.noise.steps[:, h]
+            return s + mu + self.beta * eta(z) * sigma + self.noise_std * noise.steps[:, h]
 
         return step
 
     def J(self, policy, adversary, eta) -> tuple[Estimate, Estimate]:
         """(J_r, J_u) of (policy, adversary) on ftilde with this eta, over the common noise."""
+        J_r, J_u = self._timed_rollout(policy, adversary, eta, self.noise)
+        return Estimate.of(J_r), Estimate.of(J_u)
+
+    def J_pair(self, policy, adversary, eta_r, eta_u) -> tuple[Estimate, Estimate]:
+        """(J_r with eta_r, J_u with eta_u): two hallucinated models, one batched rollout.
+
+        The two rollouts share the common noise and every posterior call, so the cost of
+        reading the GP's factor is paid once per step for both.
+        """
+
+        def eta(z: torch.Tensor) -> torch.Tensor:  # z [2, n, d]: half 0 for eta_r, 1 for eta_u
+            return torch.stack([eta_r(z[0]), eta_u(z[1])])
+
+        J_r, J_u = self._timed_rollout(policy, adversary, eta, self.noise.stacked(2))
+        return Estimate.of(J_r[0]), Estimate.of(J_u[1])
+
+    def _timed_rollout(self, policy, adversary, eta, noise: CommonNoise):
         t0 = time.perf_counter()
         before = self.timings.seconds["gp_prediction"]
-        J_r, J_u = rollout_sums(self.task, policy, adversary, self.step(eta), self.noise)
+        sums = rollout_sums(self.task, policy, adversary, self.step(eta, noise), noise)
         spent = time.perf_counter() - t0
         self.timings.seconds["rollout"] += spent - (self.timings.seconds["gp_prediction"] - before)
-        return Estimate.of(J_r), Estimate.of(J_u)
+        return sums

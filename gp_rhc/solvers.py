@@ -69,15 +69,39 @@ class SolveResult:
 Objectives = Callable[[], dict[str, torch.Tensor]]
 
 
-def play_round(players: list[Player], vals: dict[str, torch.Tensor]) -> None:
-    """One simultaneous step: each player's gradient of its own objective, then all steps."""
+LINEAR = "linear"  # vals[LINEAR] = {name: {base: weight}}: objectives that are sums of others
+
+
+def play_round(players: list[Player], vals: dict) -> None:
+    """One simultaneous step: each player's gradient of its own objective, then all steps.
+
+    One backward pass per base objective, over the parameters of every player that
+    needs it. An objective declared in ``vals[LINEAR]`` as a weighted sum of base
+    objectives (the rectified L = J_r - lam [b - J_u]_+ is J_r + w J_u locally, w = lam
+    or 0) gets its gradient from theirs by the chain rule, without a pass of its own.
+    """
+    linear = vals.get(LINEAR, {})
+    needs: dict[str, dict[int, torch.nn.Parameter]] = {}
+    for pl in players:
+        for base in linear.get(pl.objective, {pl.objective: 1.0}):
+            needs.setdefault(base, {}).update({id(p): p for p in pl.policy.parameters()})
+    base_grads: dict[str, dict] = {}
+    for base, by_id in needs.items():
+        params = list(by_id.values())
+        g = torch.autograd.grad(vals[base], params, retain_graph=True, allow_unused=True)
+        base_grads[base] = {id(p): gi for p, gi in zip(params, g, strict=True)}
     grads = []
     for pl in players:
-        params = list(pl.policy.parameters())
-        g = torch.autograd.grad(vals[pl.objective], params, retain_graph=True, allow_unused=True)
-        grads.append(
-            [torch.zeros_like(p) if gi is None else gi for p, gi in zip(params, g, strict=True)]
-        )
+        weights = linear.get(pl.objective, {pl.objective: 1.0})
+        g = []
+        for p in pl.policy.parameters():
+            total = torch.zeros_like(p)
+            for base, w in weights.items():
+                gi = base_grads[base][id(p)]
+                if gi is not None and w != 0.0:
+                    total = total + w * gi
+            g.append(total)
+        grads.append(g)
     for pl, g in zip(players, grads, strict=True):
         for p, gi in zip(pl.policy.parameters(), g, strict=True):
             p.grad = gi
@@ -150,16 +174,28 @@ def _program(
         if joint:
             J_r, J_u = hm.J(policy, adversary, etas["eta"])
         else:
-            J_r, _ = hm.J(policy, adversary, etas["eta_r"])
-            _, J_u = hm.J(policy, adversary, etas["eta_u"])
+            J_r, J_u = hm.J_pair(policy, adversary, etas["eta_r"], etas["eta_u"])
         L = rectified(J_r.value, J_u.value, lam, b)
         return {"J_r": J_r, "J_u": J_u, "L": Estimate(L, math.nan)}
 
     return evaluate
 
 
-def _as_objectives(evaluate: Callable[[], dict[str, Estimate]]) -> Objectives:
-    return lambda: {k: v.value for k, v in evaluate().items()}
+def _as_objectives(
+    evaluate: Callable[[], dict[str, Estimate]], lam: float, b: float, joint: bool
+) -> Objectives:
+    """Values for gradient play; with separate etas L is declared J_r + w J_u (w = lam
+    where the constraint is violated, else 0), so its gradient needs no pass of its own."""
+
+    def objectives() -> dict:
+        est = evaluate()
+        vals = {k: v.value for k, v in est.items()}
+        if not joint:
+            w = lam if float(b - vals["J_u"].detach()) > 0 else 0.0
+            vals[LINEAR] = {"L": {"J_r": 1.0, "J_u": w}}
+        return vals
+
+    return objectives
 
 
 def _etas(task, etas: dict | None, joint: bool, make_eta) -> dict:
@@ -201,7 +237,10 @@ def solve_line9(
     evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
     players = [Player("policy", policy, "L", +1, lr), Player("adversary", adversary, "L", -1, lr)]
     players += [Player(k, e, "L" if joint else "J" + k[3:], +1, lr) for k, e in etas.items()]
-    return _solve(players, evaluate, gap_iters, lr, policy, adversary, iters=iters, **kw)
+    objectives = _as_objectives(evaluate, lam, b, joint)
+    return _solve(
+        players, evaluate, objectives, gap_iters, lr, policy, adversary, iters=iters, **kw
+    )
 
 
 def solve_line10(
@@ -231,7 +270,8 @@ def solve_line10(
     evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
     players = [Player("adversary", adversary, "L", -1, lr)]
     players += [Player(k, e, "L" if joint else "J" + k[3:], -1, lr) for k, e in etas.items()]
-    return _solve(players, evaluate, 0, lr, policy, adversary, iters=iters, **kw)
+    objectives = _as_objectives(evaluate, lam, b, joint)
+    return _solve(players, evaluate, objectives, 0, lr, policy, adversary, iters=iters, **kw)
 
 
 def _eta_mode(eta_mode: str) -> bool:
@@ -241,23 +281,30 @@ def _eta_mode(eta_mode: str) -> bool:
 
 
 def _solve(
-    players, evaluate, gap_iters, lr, policy, adversary, iters=100, tol=1e-4, window=10
+    players,
+    evaluate,
+    objectives,
+    gap_iters,
+    lr,
+    policy,
+    adversary,
+    iters=100,
+    tol=1e-4,
+    window=10,
 ) -> SolveResult:
     t0 = time.perf_counter()
-    history, its, converged = gradient_play(
-        players, _as_objectives(evaluate), "L", iters, tol, window
-    )
+    history, its, converged = gradient_play(players, objectives, "L", iters, tol, window)
     with torch.no_grad():
         final = evaluate()
     result = SolveResult(
         float(final["L"].value), _values(final), its, converged, time.perf_counter() - t0, history
     )
     if gap_iters:
-        result.gap = _gap(players, evaluate, policy, adversary, gap_iters, lr)
+        result.gap = _gap(players, evaluate, objectives, policy, adversary, gap_iters, lr)
     return result
 
 
-def _gap(players, evaluate, policy, adversary, iters, lr) -> float:
+def _gap(players, evaluate, objectives, policy, adversary, iters, lr) -> float:
     """max_pi L(pi, pibar_final) - min_pibar L(pi_final, pibar), each by ``iters`` steps.
 
     The other players (etas) keep following their own objectives. Works on copies, so the
@@ -270,7 +317,7 @@ def _gap(players, evaluate, policy, adversary, iters, lr) -> float:
             pl for pl in players if pl.policy is not (adversary if mover is policy else policy)
         ]
         fresh = [Player(pl.name, pl.policy, pl.objective, pl.sign, lr, pl.clip) for pl in movers]
-        gradient_play(fresh, _as_objectives(evaluate), "L", iters, tol=0.0)
+        gradient_play(fresh, objectives, "L", iters, tol=0.0)
         with torch.no_grad():
             ends.append(float(evaluate()["L"].value))
         for pl, state in zip(players, saved, strict=True):

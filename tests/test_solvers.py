@@ -137,3 +137,21 @@ def test_mismatched_policy_dimensions(setup):
     pend = make("pendulum")
     with pytest.raises(ValueError, match=r"adversary maps 2 -> 2, but task 'linear' needs 2 -> 1"):
         solve_line10(hm, agent_policy(task), adversary_policy(pend), 1.0, 10.0, iters=1)
+
+
+@pytest.mark.parametrize("b", [5.0, 29.0], ids=["constraint-slack", "constraint-violated"])
+def test_linear_objective_gradient_equals_direct_gradient(setup, b):
+    """L = J_r - lam [b - J_u]_+ is declared J_r + w J_u; its chain-rule gradient is exact."""
+    from gp_rhc.solvers import LINEAR, _as_objectives, _program
+
+    task, hm = setup
+    pi, adv, etas = fresh(task, 8)
+    vals = _as_objectives(_program(hm, pi, adv, etas, LAM, b, False), LAM, b, False)()
+    params = list(adv.parameters()) + list(pi.parameters())
+    direct = torch.autograd.grad(vals["L"], params, retain_graph=True)
+    w = vals[LINEAR]["L"]
+    g_r = torch.autograd.grad(vals["J_r"], params, retain_graph=True)
+    g_u = torch.autograd.grad(vals["J_u"], params, retain_graph=True)
+    assert w["J_u"] == (LAM if b > float(vals["J_u"]) else 0.0)
+    for d, r, u in zip(direct, g_r, g_u, strict=True):
+        assert torch.allclose(d, w["J_r"] * r + w["J_u"] * u, atol=1e-12)
