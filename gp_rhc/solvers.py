@@ -215,32 +215,18 @@ def solve_line9(
     b: float,
     etas: dict | None = None,
     eta_mode: str = "separate",
-    iters: int = 100,
-    lr: float = 0.05,
-    gap_iters: int = 0,
     **kw,
 ) -> SolveResult:
     """Line 9: pi_t in argmax_pi min_pibar ( J_r^(o) - lam [b - J_u^(o)]_+ ), in place.
 
     ``policy`` ascends L, ``adversary`` descends it, and the optimistic etas ascend their
     own objectives (separate mode: eta_r on J_r, eta_u on J_u; joint: one eta on L).
-    ``gap_iters > 0`` adds a gap estimate: max_pi L(., pibar) - min_pibar L(pi, .) from
-    best responses of each player against the other's final policy.
+    Options: ``iters``, ``lr``, ``tol``, ``window`` (stopping rule), ``restarts`` (more
+    random starts of every player; the largest final L wins and is loaded into the given
+    policies), ``generator``, and ``gap_iters > 0`` for a gap estimate: max_pi L(.,
+    pibar) - min_pibar L(pi, .) from best responses against the other's final policy.
     """
-    from gp_rhc.policies import eta_policy
-
-    task = hm.task
-    joint = _eta_mode(eta_mode)
-    check_program(task, lam, b, hm.beta)
-    etas = _etas(task, etas, joint, lambda: eta_policy(task))
-    check_policies(task, policy, adversary, *etas.values())
-    evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
-    players = [Player("policy", policy, "L", +1, lr), Player("adversary", adversary, "L", -1, lr)]
-    players += [Player(k, e, "L" if joint else "J" + k[3:], +1, lr) for k, e in etas.items()]
-    objectives = _as_objectives(evaluate, lam, b, joint)
-    return _solve(
-        players, evaluate, objectives, gap_iters, lr, policy, adversary, iters=iters, **kw
-    )
+    return _run_program(9, hm, policy, adversary, lam, b, etas, eta_mode, **kw)
 
 
 def solve_line10(
@@ -251,15 +237,33 @@ def solve_line10(
     b: float,
     etas: dict | None = None,
     eta_mode: str = "separate",
-    iters: int = 100,
-    lr: float = 0.05,
     **kw,
 ) -> SolveResult:
     """Line 10: pibar_t in argmin_pibar ( J_r^(p)(pi_t, .) - lam [b - J_u^(p)(pi_t, .)]_+ ).
 
     ``policy`` (pi_t) is fixed; ``adversary`` descends L and the pessimistic etas descend
-    their own objectives (J^(p)_g = min_eta J_g).
+    their own objectives (J^(p)_g = min_eta J_g). Options as :func:`solve_line9`; with
+    ``restarts`` the smallest final L wins.
     """
+    return _run_program(10, hm, policy, adversary, lam, b, etas, eta_mode, **kw)
+
+
+def _run_program(
+    line: int,
+    hm,
+    policy,
+    adversary,
+    lam,
+    b,
+    etas,
+    eta_mode,
+    iters: int = 100,
+    lr: float = 0.05,
+    gap_iters: int = 0,
+    restarts: int = 1,
+    generator: torch.Generator | None = None,
+    **kw,
+) -> SolveResult:
     from gp_rhc.policies import eta_policy
 
     task = hm.task
@@ -267,11 +271,32 @@ def solve_line10(
     check_program(task, lam, b, hm.beta)
     etas = _etas(task, etas, joint, lambda: eta_policy(task))
     check_policies(task, policy, adversary, *etas.values())
-    evaluate = _program(hm, policy, adversary, etas, lam, b, joint)
-    players = [Player("adversary", adversary, "L", -1, lr)]
-    players += [Player(k, e, "L" if joint else "J" + k[3:], -1, lr) for k, e in etas.items()]
-    objectives = _as_objectives(evaluate, lam, b, joint)
-    return _solve(players, evaluate, objectives, 0, lr, policy, adversary, iters=iters, **kw)
+    gen = generator or torch.Generator().manual_seed(0)
+    sign = +1 if line == 9 else -1  # the program's direction for its main player
+    best, best_state = None, None
+    for r in range(require_int("restarts", restarts)):
+        pi, adv = copy.deepcopy(policy), copy.deepcopy(adversary)
+        et = {k: copy.deepcopy(e) for k, e in etas.items()}
+        if r > 0:
+            movers = [adv, *et.values()] + ([pi] if line == 9 else [])
+            for m in movers:
+                m.randomize(gen)
+        evaluate = _program(hm, pi, adv, et, lam, b, joint)
+        players = [Player("adversary", adv, "L", -1, lr)]
+        if line == 9:
+            players.insert(0, Player("policy", pi, "L", +1, lr))
+        players += [Player(k, e, "L" if joint else "J" + k[3:], sign, lr) for k, e in et.items()]
+        objectives = _as_objectives(evaluate, lam, b, joint)
+        result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters=iters, **kw)
+        if best is None or sign * (result.objective - best.objective) > 0:
+            best, best_state = result, (pi, adv, et)
+    pi, adv, et = best_state
+    policy.load_state_dict(pi.state_dict())
+    adversary.load_state_dict(adv.state_dict())
+    for k, e in etas.items():
+        e.load_state_dict(et[k].state_dict())
+    best.restarts = restarts
+    return best
 
 
 def _eta_mode(eta_mode: str) -> bool:

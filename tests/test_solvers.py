@@ -155,3 +155,19 @@ def test_linear_objective_gradient_equals_direct_gradient(setup, b):
     assert w["J_u"] == (LAM if b > float(vals["J_u"]) else 0.0)
     for d, r, u in zip(direct, g_r, g_u, strict=True):
         assert torch.allclose(d, w["J_r"] * r + w["J_u"] * u, atol=1e-12)
+
+
+def test_restarts_keep_the_best_solution_and_load_it(setup):
+    task, hm = setup
+    pi, adv, etas = fresh(task, 9)
+    single = solve_line9(
+        hm, copy.deepcopy(pi), copy.deepcopy(adv), LAM, 20.0, etas=copy.deepcopy(etas), iters=10
+    )
+    res = solve_line9(hm, pi, adv, LAM, 20.0, etas=etas, iters=10, restarts=3)
+    assert res.restarts == 3 and res.objective >= single.objective - 1e-12
+    J_r, J_u = hm.J_pair(pi, adv, etas["eta_r"], etas["eta_u"])  # the winner is loaded
+    L = float(J_r.value) - LAM * max(0.0, 20.0 - float(J_u.value))
+    assert res.objective == pytest.approx(L, abs=1e-9)
+    before = pi.vector()
+    solve_line10(hm, pi, adv, LAM, 20.0, etas=etas, iters=5, restarts=2)
+    assert torch.equal(pi.vector(), before)  # line 10 never moves the agent
