@@ -263,10 +263,13 @@ class ExactGPModel:
         R = (self.Y - self.prior_mean(self.Z)).T.contiguous()
         return _GPyTorchExact(self.Z, R, self.kernel, likelihood), likelihood
 
-    def _fit_hyperparameters(self) -> None:
+    def _fit_hyperparameters(self, model=None, likelihood=None) -> None:
+        """Maximise the marginal likelihood (botorch's ``fit_gpytorch_mll``, one start) of
+        ``model`` (default: the exact GP over this data); updates kernel and noise."""
         from botorch.fit import fit_gpytorch_mll
 
-        model, likelihood = self._gpytorch_pair()
+        if model is None:
+            model, likelihood = self._gpytorch_pair()
         mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
         self.kernel.requires_grad_(True)
         try:

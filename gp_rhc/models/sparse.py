@@ -59,17 +59,8 @@ class SparseGPModel(ExactGPModel):
         self._sgpr = _SGPR(
             model.train_inputs[0][0], model.train_targets, self.kernel, inducing, likelihood
         )
-        if self.hyper == "fitted":
-            from botorch.fit import fit_gpytorch_mll
-
-            mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, self._sgpr)
-            self.kernel.requires_grad_(True)
-            try:
-                with exact_settings(self.n), torch.enable_grad():
-                    fit_gpytorch_mll(mll)
-            finally:
-                self.kernel.requires_grad_(False)
-            self.noise = likelihood.noise.detach().reshape(self.output_dim).clone()
+        if self.hyper == "fitted":  # the SGPR bound (its added loss term) is the objective
+            self._fit_hyperparameters(self._sgpr, likelihood)
         self._sgpr.requires_grad_(False)
         self._sgpr.eval()
         likelihood.eval()
