@@ -48,6 +48,35 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a config, or resume a results folder; print where the results are."""
+    import json
+
+    from gp_rhc.config import config_from_dict, load_config
+    from gp_rhc.runner import run
+
+    if args.resume:
+        out = Path(args.resume)
+        if not (out / "config.json").exists():
+            raise SystemExit(f"gp-rhc run --resume: {out / 'config.json'} does not exist")
+        cfg = config_from_dict(json.loads((out / "config.json").read_text()))
+    else:
+        if args.config is None:
+            raise SystemExit("gp-rhc run: give a CONFIG file, or --resume DIR")
+        cfg = load_config(args.config, seed=args.seed)
+        out = (
+            Path(args.out)
+            if args.out
+            else Path("results") / f"{cfg.task}_{cfg.algorithm}_s{cfg.seed}"
+        )
+    summary = run(cfg, out, resume=bool(args.resume), progress=True)
+    print(
+        f"R_T = {summary['R_T']:.4g}, V_T = {summary['V_T']:.4g} after {summary['episodes']} "
+        f"episodes\nresults: {out / 'episodes.csv'}\nsummary: {out / 'summary.json'}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -61,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=32, help="episodes per policy pair")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("run", help="run a TOML config (or resume a results folder)")
+    p.add_argument("config", nargs="?", type=Path, help="TOML run configuration")
+    p.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    p.add_argument("--out", type=Path, default=None, help="results folder")
+    p.add_argument("--resume", type=Path, default=None, help="continue this results folder")
+    p.set_defaults(func=cmd_run)
     return parser
 
 

@@ -1,0 +1,115 @@
+"""The run loop, the ledger's invariants, configs, and resume after a SIGKILL."""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gp_rhc.config import IMPLEMENTED, config_from_dict, load_config
+from gp_rhc.runner import run
+
+TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
+
+
+def rows(out):
+    with open(Path(out) / "episodes.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("algorithm", IMPLEMENTED)
+def test_ledger_invariants(tmp_path, algorithm):
+    cfg = load_config(TINY, algorithm=algorithm)
+    summary = run(cfg, tmp_path)
+    r = rows(tmp_path)
+    assert len(r) == cfg.episodes == summary["episodes"]
+    R = V = G = 0.0
+    for row in r:
+        R += float(row["regret"])
+        assert float(row["R_T"]) == pytest.approx(R)  # R_T is the sum of its increments
+        assert float(row["violation"]) >= 0 and float(row["V_T"]) >= V
+        V = float(row["V_T"])
+        assert float(row["Gamma"]) >= G
+        G = float(row["Gamma"])
+        assert row["regret_negative"] == str(float(row["regret"]) < 0)
+        assert 0.0 <= float(row["coverage"]) <= 1.0
+        assert float(row["robust_J_r"]) <= float(row["J_r"]) + 4 * float(row["J_r_se"]) + 1e-9
+    assert json.loads((tmp_path / "summary.json").read_text())["V_T"] == pytest.approx(V)
+    assert (tmp_path / "oracle.pt").exists() and (tmp_path / "checkpoint.pt").exists()
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+    cfg_path = tmp_path / "run.toml"
+    cfg_path.write_text(TINY.read_text().replace("episodes = 3", "episodes = 6"))
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    run(load_config(cfg_path), full)
+    cli = [sys.executable, "-m", "gp_rhc.cli", "run"]
+    proc = subprocess.Popen(
+        [*cli, str(cfg_path), "--out", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline:  # wait for two finished episodes, then kill mid-episode
+        if (killed / "episodes.csv").exists() and len(rows(killed)) >= 2:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 2 <= len(rows(killed)) < 6
+    subprocess.run([*cli, "--resume", str(killed)], check=True, stdout=subprocess.DEVNULL)
+    a, b = rows(full), rows(killed)
+    assert len(a) == len(b) == 6
+    for ra, rb in zip(a, b, strict=True):
+        for key in ra:
+            if key != "seconds":
+                assert ra[key] == rb[key], (key, ra[key], rb[key])
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    run(load_config(TINY), tmp_path)
+    with pytest.raises(ValueError, match="config.json differs"):
+        run(load_config(TINY, seed=5), tmp_path, resume=True)
+
+
+def base():
+    return {"task": "rkhs", "algorithm": "rhc_ucrl", "episodes": 2}
+
+
+@pytest.mark.parametrize(
+    ("change", "err", "message"),
+    [
+        ({"episdes": 3}, ValueError, r"unknown config key\(s\) \['episdes'\]"),
+        ({"model": {"kind": "exact", "lenghtscale": 1.0}}, ValueError, r"in \[model\]"),
+        ({"episodes": "3"}, TypeError, "config key `episodes` must be int"),
+        ({"lam": True}, TypeError, "config key `lam` must be float"),
+        ({"algorithm": "ppo"}, ValueError, "config key `algorithm`: 'ppo' is not one of"),
+        ({"algorithm": "primal_dual"}, ValueError, "'primal_dual' is not implemented yet"),
+        ({"model": {"kind": "dense"}}, ValueError, r"config key `model.kind`: 'dense'"),
+        ({"beta": {"schedule": "ucb"}}, ValueError, r"config key `beta.schedule`"),
+        ({"task": "pendulm"}, ValueError, "config key `task`: unknown task"),
+        ({"episodes": 0}, ValueError, "config key `episodes` must be >= 1"),
+        ({"lam": -1.0}, ValueError, "config key `lam` must be >= 0"),
+        ({"planner": 3}, TypeError, r"config section `planner` must be a table"),
+    ],
+)
+def test_config_validation_names_the_key(change, err, message):
+    with pytest.raises(err, match=message):
+        config_from_dict(base() | change)
+
+
+def test_missing_keys_and_bad_toml(tmp_path):
+    with pytest.raises(ValueError, match=r"missing required key\(s\) \['episodes'\]"):
+        config_from_dict({"task": "rkhs", "algorithm": "rhc_ucrl"})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("task = \n")
+    with pytest.raises(ValueError, match="is not valid TOML"):
+        load_config(bad)
+    cfg = config_from_dict(base() | {"lam": 3})  # an int where a float is expected is fine
+    assert cfg.lam == 3.0 and math.isfinite(cfg.lam)
