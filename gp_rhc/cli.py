@@ -77,6 +77,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run a sweep's unfinished cells, then draw its curves; print where everything is."""
+    from gp_rhc.config import load_config
+    from gp_rhc.envs import make as make_task
+    from gp_rhc.plotting import plot_curves
+    from gp_rhc.sweep import load_sweep, run_sweep
+
+    cells = run_sweep(args.sweep, backend=args.backend, workers=args.workers, cluster=args.cluster)
+    _, data = load_sweep(args.sweep)
+    cfg = load_config(cells[0].base, **cells[0].overrides)
+    b = make_task(cfg.task, **cfg.task_options).b if cfg.b is None else cfg.b
+    out = Path(data["out"])
+    png = plot_curves(cells, b, out / "figures")
+    print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)\nfigure:  {png}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="results folder")
     p.add_argument("--resume", type=Path, default=None, help="continue this results folder")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("sweep", help="run a grid of configs (seeds x algorithms x tasks x lam)")
+    p.add_argument("sweep", type=Path, help="TOML sweep file")
+    p.add_argument("--backend", choices=("local", "submitit"), default="local")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: file's)")
+    p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 

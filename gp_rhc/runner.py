@@ -32,6 +32,7 @@ from gp_rhc.policies import adversary_policy, agent_policy
 from gp_rhc.solvers import best_response
 
 ORACLE_SEED = 10**6  # the stream of the oracle's draws, apart from the episodes'
+INIT_STREAM = 10**6 + 1  # the stream of the initial policies' parameters
 
 
 def generator(seed: int, stream: int) -> torch.Generator:
@@ -126,7 +127,7 @@ def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = 
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, weights_only=False)
         start, algo = state["episode"], state["algorithm"]
-    algo = algo or make_algorithm(task, cfg, b)
+    algo = algo or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
     ledger = Ledger(out / "episodes.csv", keep_rows=start)
     oracle_R = oracle_value(task, cfg, b, out)
     for t in range(start, cfg.episodes):

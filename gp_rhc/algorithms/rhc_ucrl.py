@@ -18,6 +18,8 @@ from gp_rhc.models import ExactGPModel, SparseGPModel
 from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
 from gp_rhc.solvers import solve_line9, solve_line10
 
+INIT_SCALE = 0.1
+
 
 def build_model(task: Task, cfg: RunConfig):
     """The GP of the config's [model] section over z = (s, a, abar) -> s' - s."""
@@ -51,7 +53,14 @@ def build_schedule(task: Task, cfg: RunConfig):
 class RHCUCRL:
     """Algorithm 1. ``constrained=False`` is RH-UCRL: the same programs with lam = 0."""
 
-    def __init__(self, task: Task, cfg: RunConfig, b: float, constrained: bool = True) -> None:
+    def __init__(
+        self,
+        task: Task,
+        cfg: RunConfig,
+        b: float,
+        constrained: bool = True,
+        generator: torch.Generator | None = None,
+    ) -> None:
         self.task, self.cfg, self.b = task, cfg, b
         self.lam = cfg.lam if constrained else 0.0
         self.model = build_model(task, cfg)
@@ -61,6 +70,11 @@ class RHCUCRL:
         names = ["eta"] if joint else ["eta_r", "eta_u"]
         self.etas_o = {k: eta_policy(task) for k in names}  # line 9's optimistic etas
         self.etas_p = {k: eta_policy(task) for k in names}  # line 10's pessimistic etas
+        # Small random initial parameters: all-zero policies sit on a saddle of symmetric
+        # tasks (the upright pendulum with no push), where every gradient vanishes.
+        gen = generator or torch.Generator().manual_seed(cfg.seed)
+        for pol in (self.policy, self.adversary, *self.etas_o.values(), *self.etas_p.values()):
+            pol.randomize(gen, INIT_SCALE)
         self.beta = self.schedule(self.model)
 
     def observe(self, traj: Trajectory) -> None:
@@ -91,10 +105,12 @@ class RHCUCRL:
         }
 
 
-def make_algorithm(task: Task, cfg: RunConfig, b: float) -> RHCUCRL:
+def make_algorithm(
+    task: Task, cfg: RunConfig, b: float, generator: torch.Generator | None = None
+) -> RHCUCRL:
     """The algorithm named by ``cfg.algorithm``."""
     if cfg.algorithm == "rhc_ucrl":
-        return RHCUCRL(task, cfg, b, constrained=True)
+        return RHCUCRL(task, cfg, b, constrained=True, generator=generator)
     if cfg.algorithm == "rh_ucrl":
-        return RHCUCRL(task, cfg, b, constrained=False)
+        return RHCUCRL(task, cfg, b, constrained=False, generator=generator)
     raise ValueError(f"algorithm {cfg.algorithm!r} is not implemented")

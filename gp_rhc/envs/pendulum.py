@@ -14,7 +14,8 @@ largest cost a reachable state can have (|thdot| <= 8 + adversary_scale).
 
 Variants:
 
-- ``swingup`` (default, the theory's setting): fixed s0 = (pi, 0), hanging down, H = 100,
+- ``swingup`` (default, the theory's setting): fixed s0 = (pi, 0), hanging down (``s0``
+  overrides it: (0, 0) is the balancing task), H = 100,
   utility = sigmoid((cos th - 0.7) / 0.05), the paper's "height above 0.7" made Lipschitz.
 - ``paper_code``: the setting of the paper's published code (see
   ``../shared/anchors/seed-code-results/README.md``): random start as Gymnasium draws it
@@ -63,6 +64,7 @@ class PendulumTask(Task):
         height_threshold: float = 0.7,
         utility_temperature: float = 0.05,
         cost_angle: float = 0.5,
+        s0=None,
     ) -> None:
         if variant not in VARIANTS:
             raise ValueError(f"`variant` must be one of {VARIANTS}, got {variant!r}")
@@ -84,7 +86,7 @@ class PendulumTask(Task):
             action_high=[MAX_TORQUE],
             adversary_low=[-1.0, -1.0],
             adversary_high=[1.0, 1.0],
-            s0=[0.0, 0.0] if paper else [math.pi, 0.0],
+            s0=([0.0, 0.0] if paper else [math.pi, 0.0]) if s0 is None else s0,
             init_low=[-math.pi, -1.0] if paper else None,
             init_high=[math.pi, 1.0] if paper else None,
             horizon=horizon,
