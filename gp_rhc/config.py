@@ -2,7 +2,7 @@
 
 ```toml
 task = "pendulum"          # a registry name of gp_rhc.envs
-algorithm = "rhc_ucrl"     # rhc_ucrl or rh_ucrl (see ALGORITHMS)
+algorithm = "rhc_ucrl"     # one of ALGORITHMS
 episodes = 10
 seed = 0
 lam = 50.0
@@ -33,7 +33,6 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 ALGORITHMS = ("rhc_ucrl", "rh_ucrl", "nominal", "primal_dual", "greedy", "pessimistic")
-IMPLEMENTED = ("rhc_ucrl", "rh_ucrl")
 
 
 @dataclass(frozen=True)
@@ -63,6 +62,7 @@ class PlannerConfig:
     particles: int = 8
     restarts: int = 1
     eta_mode: str = "separate"
+    dual_lr: float = 0.5  # primal_dual: nu <- [nu + dual_lr (b - J_u)]_+ after each episode
 
 
 @dataclass(frozen=True)
@@ -99,11 +99,6 @@ class RunConfig:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(
                 f"config key `algorithm`: {self.algorithm!r} is not one of {ALGORITHMS}"
-            )
-        if self.algorithm not in IMPLEMENTED:
-            raise ValueError(
-                f"config key `algorithm`: {self.algorithm!r} is not implemented yet "
-                f"(implemented: {IMPLEMENTED})"
             )
         if self.episodes < 1:
             raise ValueError(f"config key `episodes` must be >= 1, got {self.episodes}")

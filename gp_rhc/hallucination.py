@@ -104,13 +104,21 @@ class HallucinatedModel:
 
     ``model`` learns state differences; ``beta`` is beta_t (beta multiplies sigma); the
     aleatoric noise std defaults to the task's (the sub-Gaussian level R the learner is
-    given). ``timings`` accumulates prediction time for the benchmarks.
+    given). ``mean_only=True`` plans on the mean model (beta = 0, the greedy baseline).
+    ``timings`` accumulates prediction time for the benchmarks.
     """
 
     def __init__(
-        self, task, model, beta: float, noise: CommonNoise, noise_std: float | None = None
+        self,
+        task,
+        model,
+        beta: float,
+        noise: CommonNoise,
+        noise_std: float | None = None,
+        mean_only: bool = False,
     ):
-        self.beta = require_float("beta", beta, low=0.0, low_open=True)
+        self.mean_only = bool(mean_only)  # the greedy baseline: ftilde = mu, beta = 0
+        self.beta = 0.0 if mean_only else require_float("beta", beta, low=0.0, low_open=True)
         d = task.state_dim + task.action_dim + task.adversary_dim
         if model.input_dim != d or model.output_dim != task.state_dim:
             raise ValueError(

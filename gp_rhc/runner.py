@@ -104,7 +104,8 @@ def evaluate_episode(
         "violation": violation(b, J_u_v),
         "robust_violation": violation(b, float(robust_u.value)),
         "Gamma_increment": float(gamma_paper_increment(sigma)),
-        "coverage": coverage(F, mu, sigma, algo.beta)["joint"],
+        # the greedy baseline has no confidence set (beta = 0): coverage is not defined
+        "coverage": coverage(F, mu, sigma, algo.beta)["joint"] if algo.beta > 0 else math.nan,
         "beta": algo.beta,
     }
 

@@ -136,6 +136,15 @@ def rectified(J_r: torch.Tensor, J_u: torch.Tensor, lam: float, b: float) -> tor
     return J_r - lam * torch.relu(b - J_u)
 
 
+def lagrangian(J_r: torch.Tensor, J_u: torch.Tensor, nu: float, b: float) -> torch.Tensor:
+    """The scalarised objective J_r + nu (J_u - b) of the primal-dual baseline (eqn:obj
+    with one adversary for both terms: the reduction the paper says breaks down)."""
+    return J_r + nu * (J_u - b)
+
+
+OBJECTIVES = ("rectified", "lagrangian")
+
+
 def check_program(task, lam: float, b: float, beta: float | None = None) -> None:
     """Reject lam < 0, b outside [0, H] (what J_u can reach) and beta <= 0, naming the value."""
     require_float("lam", lam, low=0.0)
@@ -166,32 +175,48 @@ def _values(est: dict[str, Estimate]) -> dict:
 
 
 def _program(
-    hm: HallucinatedModel, policy, adversary, etas: dict, lam: float, b: float, joint: bool
+    hm: HallucinatedModel,
+    policy,
+    adversary,
+    etas: dict,
+    lam: float,
+    b: float,
+    joint: bool,
+    objective: str = "rectified",
 ) -> Callable[[], dict[str, Estimate]]:
-    """Estimates J_r (with eta_r), J_u (with eta_u) and the rectified objective L."""
+    """Estimates J_r (with eta_r), J_u (with eta_u) and the program's objective L."""
+    combine = rectified if objective == "rectified" else lagrangian
 
     def evaluate() -> dict[str, Estimate]:
         if joint:
             J_r, J_u = hm.J(policy, adversary, etas["eta"])
         else:
             J_r, J_u = hm.J_pair(policy, adversary, etas["eta_r"], etas["eta_u"])
-        L = rectified(J_r.value, J_u.value, lam, b)
+        L = combine(J_r.value, J_u.value, lam, b)
         return {"J_r": J_r, "J_u": J_u, "L": Estimate(L, math.nan)}
 
     return evaluate
 
 
 def _as_objectives(
-    evaluate: Callable[[], dict[str, Estimate]], lam: float, b: float, joint: bool
+    evaluate: Callable[[], dict[str, Estimate]],
+    lam: float,
+    b: float,
+    joint: bool,
+    objective: str = "rectified",
 ) -> Objectives:
-    """Values for gradient play; with separate etas L is declared J_r + w J_u (w = lam
-    where the constraint is violated, else 0), so its gradient needs no pass of its own."""
+    """Values for gradient play; with separate etas L is declared J_r + w J_u (rectified:
+    w = lam where the constraint is violated, else 0; Lagrangian: w = nu), so its gradient
+    needs no pass of its own."""
 
     def objectives() -> dict:
         est = evaluate()
         vals = {k: v.value for k, v in est.items()}
         if not joint:
-            w = lam if float(b - vals["J_u"].detach()) > 0 else 0.0
+            if objective == "lagrangian":
+                w = lam
+            else:
+                w = lam if float(b - vals["J_u"].detach()) > 0 else 0.0
             vals[LINEAR] = {"L": {"J_r": 1.0, "J_u": w}}
         return vals
 
@@ -262,31 +287,46 @@ def _run_program(
     gap_iters: int = 0,
     restarts: int = 1,
     generator: torch.Generator | None = None,
+    objective: str = "rectified",
+    eta_sense: str | None = None,
+    fixed_adversary: bool = False,
     **kw,
 ) -> SolveResult:
+    """Shared by lines 9 and 10. Baseline options: ``objective="lagrangian"`` (lam is the
+    multiplier nu), ``eta_sense`` ("optimistic" / "pessimistic"; by default line 9 is
+    optimistic and line 10 pessimistic), ``fixed_adversary`` (the adversary is not a
+    player: the nominal baseline plans against it as given)."""
     from gp_rhc.policies import eta_policy
 
     task = hm.task
     joint = _eta_mode(eta_mode)
-    check_program(task, lam, b, hm.beta)
+    if objective not in OBJECTIVES:
+        raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
+    if eta_sense not in (None, "optimistic", "pessimistic"):
+        raise ValueError(f"`eta_sense` must be 'optimistic' or 'pessimistic', got {eta_sense!r}")
+    check_program(task, lam, b, None if hm.mean_only else hm.beta)
     etas = _etas(task, etas, joint, lambda: eta_policy(task))
     check_policies(task, policy, adversary, *etas.values())
     gen = generator or torch.Generator().manual_seed(0)
     sign = +1 if line == 9 else -1  # the program's direction for its main player
+    eta_sign = sign if eta_sense is None else (+1 if eta_sense == "optimistic" else -1)
     best, best_state = None, None
     for r in range(require_int("restarts", restarts)):
         pi, adv = copy.deepcopy(policy), copy.deepcopy(adversary)
         et = {k: copy.deepcopy(e) for k, e in etas.items()}
         if r > 0:
-            movers = [adv, *et.values()] + ([pi] if line == 9 else [])
+            movers = [*et.values()] + ([] if fixed_adversary else [adv])
+            movers += [pi] if line == 9 else []
             for m in movers:
                 m.randomize(gen)
-        evaluate = _program(hm, pi, adv, et, lam, b, joint)
-        players = [Player("adversary", adv, "L", -1, lr)]
+        evaluate = _program(hm, pi, adv, et, lam, b, joint, objective)
+        players = [] if fixed_adversary else [Player("adversary", adv, "L", -1, lr)]
         if line == 9:
             players.insert(0, Player("policy", pi, "L", +1, lr))
-        players += [Player(k, e, "L" if joint else "J" + k[3:], sign, lr) for k, e in et.items()]
-        objectives = _as_objectives(evaluate, lam, b, joint)
+        players += [
+            Player(k, e, "L" if joint else "J" + k[3:], eta_sign, lr) for k, e in et.items()
+        ]
+        objectives = _as_objectives(evaluate, lam, b, joint, objective)
         result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters=iters, **kw)
         if best is None or sign * (result.objective - best.objective) > 0:
             best, best_state = result, (pi, adv, et)

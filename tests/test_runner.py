@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gp_rhc.config import IMPLEMENTED, config_from_dict, load_config
+from gp_rhc.config import ALGORITHMS, config_from_dict, load_config
 from gp_rhc.runner import run
 
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
@@ -23,7 +23,7 @@ def rows(out):
         return list(csv.DictReader(fh))
 
 
-@pytest.mark.parametrize("algorithm", IMPLEMENTED)
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_ledger_invariants(tmp_path, algorithm):
     cfg = load_config(TINY, algorithm=algorithm)
     summary = run(cfg, tmp_path)
@@ -38,7 +38,8 @@ def test_ledger_invariants(tmp_path, algorithm):
         assert float(row["Gamma"]) >= G
         G = float(row["Gamma"])
         assert row["regret_negative"] == str(float(row["regret"]) < 0)
-        assert 0.0 <= float(row["coverage"]) <= 1.0
+        cov = float(row["coverage"])
+        assert (0.0 <= cov <= 1.0) if algorithm != "greedy" else math.isnan(cov)
         assert float(row["robust_J_r"]) <= float(row["J_r"]) + 4 * float(row["J_r_se"]) + 1e-9
     assert json.loads((tmp_path / "summary.json").read_text())["V_T"] == pytest.approx(V)
     assert (tmp_path / "oracle.pt").exists() and (tmp_path / "checkpoint.pt").exists()
@@ -90,7 +91,6 @@ def base():
         ({"episodes": "3"}, TypeError, "config key `episodes` must be int"),
         ({"lam": True}, TypeError, "config key `lam` must be float"),
         ({"algorithm": "ppo"}, ValueError, "config key `algorithm`: 'ppo' is not one of"),
-        ({"algorithm": "primal_dual"}, ValueError, "'primal_dual' is not implemented yet"),
         ({"model": {"kind": "dense"}}, ValueError, r"config key `model.kind`: 'dense'"),
         ({"beta": {"schedule": "ucb"}}, ValueError, r"config key `beta.schedule`"),
         ({"task": "pendulm"}, ValueError, "config key `task`: unknown task"),
@@ -113,3 +113,19 @@ def test_missing_keys_and_bad_toml(tmp_path):
         load_config(bad)
     cfg = config_from_dict(base() | {"lam": 3})  # an int where a float is expected is fine
     assert cfg.lam == 3.0 and math.isfinite(cfg.lam)
+
+
+def test_primal_dual_multiplier_follows_the_observed_violation():
+    from gp_rhc.algorithms import make_algorithm
+    from gp_rhc.envs import make
+    from gp_rhc.runner import generator
+
+    cfg = load_config(TINY, algorithm="primal_dual", b=4.0)
+    task = make(cfg.task, **cfg.task_options)
+    algo = make_algorithm(task, cfg, cfg.b)
+    traj = task.rollout(algo.policy, algo.adversary, n=1, generator=generator(0, 0))
+    algo.observe(traj)
+    expected = max(0.0, cfg.planner.dual_lr * (4.0 - float(traj.J_u)))
+    assert algo.nu == pytest.approx(expected) and algo.nu > 0
+    res = algo.plan(generator(0, 1))
+    assert res["line9_iters"] == cfg.planner.iters

@@ -1,9 +1,17 @@
-"""RHC-UCRL (Algorithm 1) and RH-UCRL (Curi et al. 2021: the same with lam = 0).
+"""RHC-UCRL (Algorithm 1) and its baselines, on the same machinery.
 
 Per episode t: play (pi_t, pibar_t) on the true task, add the H transitions to the GP,
-compute beta from the schedule, then solve line 9 (the agent, optimistic) and line 10
-(the adversary, pessimistic) for the next episode. Policies and etas are warm-started
-from the previous episode's solution.
+compute beta from the schedule, then solve line 9 (the agent) and line 10 (the
+adversary) for the next episode, warm-started from the previous solution. The baselines
+change one thing each:
+
+- ``rh_ucrl`` (Curi et al. 2021): no constraint, lam = 0;
+- ``nominal`` (H-UCRL style): line 9 plans against no adversary (a zero push), the
+  played adversary still comes from line 10;
+- ``primal_dual``: one scalarised adversary on J_r + nu (J_u - b) in both lines, with
+  dual ascent nu <- [nu + dual_lr (b - J_u)]_+ on the observed utility, from nu = 0;
+- ``greedy``: plans on the mean model (beta = 0, no hallucination);
+- ``pessimistic``: the agent plans on J^(p) (line 9's etas descend).
 """
 
 from __future__ import annotations
@@ -11,7 +19,7 @@ from __future__ import annotations
 import torch
 
 from gp_rhc.confidence import make_schedule
-from gp_rhc.config import RunConfig
+from gp_rhc.config import ALGORITHMS, RunConfig
 from gp_rhc.envs import Task, Trajectory
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.models import ExactGPModel, SparseGPModel
@@ -51,52 +59,73 @@ def build_schedule(task: Task, cfg: RunConfig):
 
 
 class RHCUCRL:
-    """Algorithm 1. ``constrained=False`` is RH-UCRL: the same programs with lam = 0."""
+    """Algorithm 1, or the baseline ``algorithm`` names (see the module docstring)."""
 
     def __init__(
         self,
         task: Task,
         cfg: RunConfig,
         b: float,
-        constrained: bool = True,
+        algorithm: str = "rhc_ucrl",
         generator: torch.Generator | None = None,
     ) -> None:
-        self.task, self.cfg, self.b = task, cfg, b
-        self.lam = cfg.lam if constrained else 0.0
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"`algorithm` must be one of {ALGORITHMS}, got {algorithm!r}")
+        self.task, self.cfg, self.b, self.algorithm = task, cfg, b, algorithm
+        self.lam = 0.0 if algorithm == "rh_ucrl" else cfg.lam
+        self.nu = 0.0  # the primal-dual multiplier
         self.model = build_model(task, cfg)
         self.schedule = build_schedule(task, cfg)
         self.policy, self.adversary = agent_policy(task), adversary_policy(task)
+        self.no_adversary = adversary_policy(task)  # zero parameters: the box's centre
         joint = cfg.planner.eta_mode == "joint"
         names = ["eta"] if joint else ["eta_r", "eta_u"]
-        self.etas_o = {k: eta_policy(task) for k in names}  # line 9's optimistic etas
-        self.etas_p = {k: eta_policy(task) for k in names}  # line 10's pessimistic etas
+        self.etas_o = {k: eta_policy(task) for k in names}  # line 9's etas
+        self.etas_p = {k: eta_policy(task) for k in names}  # line 10's etas
         # Small random initial parameters: all-zero policies sit on a saddle of symmetric
         # tasks (the upright pendulum with no push), where every gradient vanishes.
         gen = generator or torch.Generator().manual_seed(cfg.seed)
         for pol in (self.policy, self.adversary, *self.etas_o.values(), *self.etas_p.values()):
             pol.randomize(gen, INIT_SCALE)
-        self.beta = self.schedule(self.model)
+        self.beta = 0.0 if algorithm == "greedy" else self.schedule(self.model)
 
     def observe(self, traj: Trajectory) -> None:
-        """Line 8: add the episode's transitions to the model."""
+        """Line 8: add the episode's transitions to the model (and, for the primal-dual
+        baseline, the dual step on the observed utility)."""
         d = self.model.input_dim
         self.model.add_data(
             traj.inputs.reshape(-1, d), traj.targets.reshape(-1, self.task.state_dim)
         )
+        if self.algorithm == "primal_dual":
+            J_u = float(traj.J_u.mean())
+            self.nu = max(0.0, self.nu + self.cfg.planner.dual_lr * (self.b - J_u))
 
     def plan(self, generator: torch.Generator) -> dict:
         """beta_t from the schedule, then lines 9 and 10 for the next episode."""
-        p = self.cfg.planner
-        self.beta = self.schedule(self.model)
+        p, alg = self.cfg.planner, self.algorithm
+        greedy = alg == "greedy"
+        self.beta = 0.0 if greedy else self.schedule(self.model)
         noise = CommonNoise.draw(self.task, p.particles, generator)
-        hm = HallucinatedModel(self.task, self.model, self.beta, noise)
+        hm = HallucinatedModel(self.task, self.model, self.beta, noise, mean_only=greedy)
         kw = dict(
             eta_mode=p.eta_mode, iters=p.iters, lr=p.lr, restarts=p.restarts, generator=generator
         )
-        r9 = solve_line9(hm, self.policy, self.adversary, self.lam, self.b, etas=self.etas_o, **kw)
-        r10 = solve_line10(
-            hm, self.policy, self.adversary, self.lam, self.b, etas=self.etas_p, **kw
+        weight = self.nu if alg == "primal_dual" else self.lam
+        if alg == "primal_dual":
+            kw["objective"] = "lagrangian"
+        line9_adversary = self.no_adversary if alg == "nominal" else self.adversary
+        r9 = solve_line9(
+            hm,
+            self.policy,
+            line9_adversary,
+            weight,
+            self.b,
+            etas=self.etas_o,
+            fixed_adversary=alg == "nominal",
+            eta_sense="pessimistic" if alg == "pessimistic" else None,
+            **kw,
         )
+        r10 = solve_line10(hm, self.policy, self.adversary, weight, self.b, etas=self.etas_p, **kw)
         return {
             "line9_iters": r9.iterations,
             "line9_L": r9.objective,
@@ -109,8 +138,4 @@ def make_algorithm(
     task: Task, cfg: RunConfig, b: float, generator: torch.Generator | None = None
 ) -> RHCUCRL:
     """The algorithm named by ``cfg.algorithm``."""
-    if cfg.algorithm == "rhc_ucrl":
-        return RHCUCRL(task, cfg, b, constrained=True, generator=generator)
-    if cfg.algorithm == "rh_ucrl":
-        return RHCUCRL(task, cfg, b, constrained=False, generator=generator)
-    raise ValueError(f"algorithm {cfg.algorithm!r} is not implemented")
+    return RHCUCRL(task, cfg, b, cfg.algorithm, generator)
