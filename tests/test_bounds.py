@@ -1,0 +1,48 @@
+"""Theorem 1's constants: hand-computed values, and log space equal to direct computation."""
+
+import math
+
+import pytest
+
+from gp_rhc.bounds import (
+    C_constant,
+    L_rlu,
+    lam_schedule,
+    log10_alpha,
+    log10_regret_bound,
+    log10_regret_episode,
+    log10_violation_bound,
+    log10_violation_episode,
+)
+
+
+def test_constants_by_hand():
+    assert L_rlu(0.5, 2.0, 10.0) == 20.5
+    assert lam_schedule(100, 0.25) == pytest.approx(100**0.25)
+    assert C_constant(1.0, 0.5, 1.0, 2.0) == pytest.approx(3.0 * math.sqrt(6.0))
+    with pytest.raises(ValueError, match="`kappa` must be in"):
+        lam_schedule(10, 0.5)
+
+
+def test_log_space_equals_direct_where_both_fit():
+    L, beta, C, H, s = 2.0, 1.5, 3.0, 5, 0.2
+    direct = 4 * L * beta**H * C**H * H * s
+    assert 10 ** log10_regret_episode(L, beta, C, H, s) == pytest.approx(direct, rel=1e-12)
+    c, R_max, lam, L_u = 3.0, 5.0, 10.0, 0.5
+    alpha = c * R_max / (lam * 2 * L_u * H * beta**H * C**H * s)
+    assert 10 ** log10_alpha(c, R_max, lam, L_u, H, beta, C, s) == pytest.approx(alpha)
+    viol = 2 * L_u * H * beta**H * C**H * (1 + alpha) * s
+    assert 10 ** log10_violation_episode(L_u, beta, C, H, s, c, R_max, lam) == pytest.approx(viol)
+    T, Gamma = 50, 4.0
+    R = 4 * L * beta**H * C**H * H**1.5 * math.sqrt(T * Gamma)
+    assert 10 ** log10_regret_bound(L, beta, C, H, T, Gamma) == pytest.approx(R)
+    V = 2 * L_u * beta**H * C**H * H**1.5 * math.sqrt(T * Gamma) + T * c * R_max / lam
+    assert 10 ** log10_violation_bound(L_u, beta, C, H, T, Gamma, c, R_max, lam) == pytest.approx(V)
+
+
+def test_log_space_survives_where_direct_overflows():
+    beta, C, H = 30.0, 50.0, 200  # beta^H C^H = 10^635: no float64 holds it
+    with pytest.raises(OverflowError):
+        _ = float(beta) ** H * C**H
+    value = log10_regret_episode(1.0, beta, C, H, 0.1)
+    assert value == pytest.approx(math.log10(4 * 200 * 0.1) + 200 * math.log10(1500.0))
