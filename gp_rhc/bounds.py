@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import math
 
+import torch
+
+from gp_rhc.jacobian import max_jacobian_norm
+
 LOG10 = math.log(10.0)
 
 
@@ -111,3 +115,11 @@ def _log10_add(a: float, b: float) -> float:
     """log10(10^a + 10^b) without overflow."""
     hi, lo = max(a, b), min(a, b)
     return hi + math.log1p(10.0 ** (lo - hi)) / LOG10
+
+
+def estimate_L_sigma(model, z: torch.Tensor) -> float:
+    """Estimate of L_sigma: the largest spectral norm of the Jacobian of the std vector
+    sigma_{t-1}(z) [p] w.r.t. z over the points ``z`` [n, d] (pass a dense sample of the
+    operating box plus the visited inputs). An estimate, not a bound: a steeper point
+    between the samples is missed."""
+    return max_jacobian_norm(lambda x: model.predict(x)[1], z)

@@ -46,3 +46,22 @@ def test_log_space_survives_where_direct_overflows():
         _ = float(beta) ** H * C**H
     value = log10_regret_episode(1.0, beta, C, H, 0.1)
     assert value == pytest.approx(math.log10(4 * 200 * 0.1) + 200 * math.log10(1500.0))
+
+
+def test_L_sigma_estimate_bounds_finite_difference_slopes():
+    import torch
+
+    from gp_rhc.bounds import estimate_L_sigma
+    from gp_rhc.models import ExactGPModel
+
+    g = torch.Generator().manual_seed(0)
+    model = ExactGPModel(2, 2, lengthscale=0.4, noise=1e-3)
+    model.set_data(
+        torch.rand(30, 2, generator=g, dtype=torch.float64), torch.zeros(30, 2, dtype=torch.float64)
+    )
+    dense = torch.rand(4000, 2, generator=g, dtype=torch.float64) * 1.4 - 0.2
+    L = estimate_L_sigma(model, torch.cat([dense, model.Z]))
+    x = torch.rand(2000, 2, generator=g, dtype=torch.float64)
+    y = x + 1e-4 * torch.randn(2000, 2, generator=g, dtype=torch.float64)
+    slopes = (model.predict(x)[1] - model.predict(y)[1]).norm(dim=-1) / (x - y).norm(dim=-1)
+    assert 0.5 * L < float(slopes.max()) <= 1.05 * L

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
+from gp_rhc.jacobian import max_jacobian_norm
 from gp_rhc.validation import (
     broadcast_batch,
     check_batch,
@@ -260,15 +261,7 @@ class Task:
         g = torch.Generator().manual_seed(seed)
         low, high = self.input_low, self.input_high
         z = low + torch.rand(n, low.numel(), generator=g, dtype=torch.float64) * (high - low)
-        z.requires_grad_(True)
-        out = fn(*self.split(z))
-        out = out.reshape(n, -1)
-        rows = [
-            torch.autograd.grad(out[:, j].sum(), z, retain_graph=True)[0]
-            for j in range(out.shape[1])
-        ]
-        jac = torch.stack(rows, 1)  # [n, m, d]
-        peak = float(torch.linalg.matrix_norm(jac, ord=2).max())
+        peak = max_jacobian_norm(lambda x: fn(*self.split(x)), z)
         return Lipschitz(
             1.1 * peak,
             f"estimate: 1.1 x max Jacobian spectral norm over {n} uniform samples of the "
