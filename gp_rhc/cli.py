@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from gp_rhc.envs import TASKS, make
@@ -94,6 +95,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Draw the curves of a run folder or of every run folder under a sweep folder."""
+    import json
+
+    from gp_rhc.plotting import plot_curves, run_folders
+
+    cells = run_folders(args.path)
+    summary = json.loads((Path(cells[0].out) / "summary.json").read_text())
+    png = plot_curves(cells, summary["b"], Path(args.path) / "figures")
+    print(f"figure:  {png} ({len(cells)} runs)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -119,12 +133,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local processes (default: file's)")
     p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
     p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("plot", help="draw the curves of a run folder or a sweep folder")
+    p.add_argument("path", type=Path)
+    p.set_defaults(func=cmd_plot)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (FileNotFoundError, ValueError, TypeError) as err:  # bad input: say it, no traceback
+        print(f"gp-rhc {args.command}: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -83,3 +83,29 @@ def plot_curves(cells, b: float, out_dir: str | Path, name: str = "curves") -> P
         writer.writeheader()
         writer.writerows(table)
     return png
+
+
+def run_folders(path: str | Path) -> list:
+    """The run folders (with config.json and episodes.csv) at ``path`` or one level below,
+    as cells for :func:`plot_curves`."""
+    import json
+
+    from gp_rhc.sweep import Cell
+
+    path = Path(path)
+    folders = (
+        [path]
+        if (path / "episodes.csv").exists()
+        else sorted(
+            p
+            for p in path.iterdir()
+            if (p / "episodes.csv").exists() and (p / "config.json").exists()
+        )
+    )
+    if not folders:
+        raise FileNotFoundError(f"no run folder (episodes.csv + config.json) at or under {path}")
+    cells = []
+    for folder in folders:
+        cfg = json.loads((folder / "config.json").read_text())
+        cells.append(Cell("", {"algorithm": cfg["algorithm"], "seed": cfg["seed"]}, str(folder)))
+    return cells

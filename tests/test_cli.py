@@ -19,3 +19,10 @@ def test_demo_writes_results_and_figure(tmp_path, capsys):
     assert {r["task"] for r in rows} == set(TASKS)
     assert (tmp_path / "figures" / "demo_trajectories.png").stat().st_size > 10_000
     assert (tmp_path / "config.json").exists()
+
+
+def test_bad_config_is_reported_without_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('task = "rkhs"\nalgorithm = "rhc_ucrl"\nepisodes = 2\nlamda = 1.0\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown config key(s) ['lamda']" in capsys.readouterr().err

@@ -59,3 +59,22 @@ def test_bad_sweep_files(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ValueError, match=message):
         load_sweep(path)
+
+
+def test_plot_command_draws_a_sweep_folder_and_saves_its_data(tmp_path, capsys):
+    import csv
+
+    from gp_rhc.cli import main
+
+    run_sweep(sweep_file(tmp_path))
+    assert main(["plot", str(tmp_path / "out")]) == 0
+    fig = tmp_path / "out" / "figures"
+    assert (fig / "curves.png").stat().st_size > 10_000 and (fig / "curves.svg").exists()
+    with open(fig / "curves.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["algorithm"] for r in rows} == {"rhc_ucrl", "rh_ucrl"}
+    assert {r["series"] for r in rows} >= {"J_r", "robust_J_r", "J_u", "R_T", "V_T"}
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["plot", str(empty)]) == 2
+    assert "gp-rhc plot: no run folder" in capsys.readouterr().err
