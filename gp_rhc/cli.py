@@ -83,13 +83,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from gp_rhc.config import load_config
     from gp_rhc.envs import make as make_task
     from gp_rhc.plotting import plot_curves
-    from gp_rhc.sweep import load_sweep, run_sweep
+    from gp_rhc.sweep import run_sweep
 
     cells = run_sweep(args.sweep, backend=args.backend, workers=args.workers, cluster=args.cluster)
-    _, data = load_sweep(args.sweep)
     cfg = load_config(cells[0].base, **cells[0].overrides)
     b = make_task(cfg.task, **cfg.task_options).b if cfg.b is None else cfg.b
-    out = Path(data["out"])
+    out = Path(cells[0].out).parent  # every cell lives in the sweep's out folder
     png = plot_curves(cells, b, out / "figures")
     print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)\nfigure:  {png}")
     return 0

@@ -154,8 +154,7 @@ class ExactGPModel:
             )
             self._c = torch.cat([self._c, c_new], -2)
         self.Z, self.Y = torch.cat([self.Z, Z]), torch.cat([self.Y, Y])
-        self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
-        self._cross = CrossKernel(self.kernel, self.Z)
+        self._finish_solve()
 
     def _buffer(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A contiguous [p, n, n] tensor for the next factor, and the flat memory under it.
@@ -188,12 +187,16 @@ class ExactGPModel:
             self.L = robust_cholesky(self._noisy_kernel(self.Z), self.jitter, self.n)
         self._L_base = self.L.reshape(-1)
         self._solve_alpha()
-        self._cross = CrossKernel(self.kernel, self.Z)
 
     def _solve_alpha(self) -> None:
         resid = (self.Y - self.prior_mean(self.Z)).T.unsqueeze(-1)  # [p, n, 1]
         self._c = torch.linalg.solve_triangular(self.L, resid, upper=False)
+        self._finish_solve()
+
+    def _finish_solve(self) -> None:
+        """alpha = L^{-T} c (with c = L^{-1} (y - m)) and the cross-kernel cache for the data."""
         self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
+        self._cross = CrossKernel(self.kernel, self.Z)
 
     # -- posterior ---------------------------------------------------------------------
 
