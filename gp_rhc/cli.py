@@ -107,6 +107,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_audit(args: argparse.Namespace) -> int:
+    """Evaluate the appendix lemmas on a finished run and print one table."""
+    from gp_rhc.audit import AuditOptions, audit_run, format_table, summarize
+
+    opts = AuditOptions(particles=args.particles)
+    rows, constants = audit_run(args.path, opts)
+    print(format_table(summarize(rows)))
+    keys = ("L_f", "L_r", "L_u", "L_pi", "L_pibar", "L_sigma_max", "C", "beta_T", "H", "lam")
+    print("\nconstants: " + ", ".join(f"{k} = {_fmt(constants[k])}" for k in keys))
+    print(f"rows: {Path(args.path) / 'audit' / 'lemmas.csv'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -132,6 +145,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local processes (default: file's)")
     p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
     p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("audit", help="evaluate both sides of each lemma on a finished run")
+    p.add_argument("path", type=Path, help="a run folder")
+    p.add_argument("--particles", type=int, default=16, help="noise sequences per episode")
+    p.set_defaults(func=cmd_audit)
     p = sub.add_parser("plot", help="draw the curves of a run folder or a sweep folder")
     p.add_argument("path", type=Path)
     p.set_defaults(func=cmd_plot)

@@ -62,6 +62,7 @@ class PlannerConfig:
     particles: int = 8
     restarts: int = 1
     eta_mode: str = "separate"
+    policy: str = "affine"  # the agent's policy class (and the oracle's): affine | rbf | mlp
     dual_lr: float = 0.5  # primal_dual: nu <- [nu + dual_lr (b - J_u)]_+ after each episode
 
 
@@ -109,6 +110,7 @@ class RunConfig:
             ("model", "hyper"): ("fixed", "fitted"),
             ("beta", "schedule"): ("rkhs", "igp_ucb", "constant", "recalibrated"),
             ("planner", "eta_mode"): ("separate", "joint"),
+            ("planner", "policy"): ("affine", "rbf", "mlp"),
         }
         for (section, key), allowed in choices.items():
             value = getattr(getattr(self, section), key)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from gp_rhc.envs.base import Trajectory
 from gp_rhc.validation import require_float, require_int
 
 
@@ -67,20 +68,36 @@ class Timings:
         self.seconds[part] += time.perf_counter() - t0
 
 
+def _steps(task, policy, adversary, step, noise: CommonNoise):
+    """Yield (s_h, a_h, abar_h, s_{h+1}) along one rollout with s' = step(s, a, abar, h);
+    inputs are validated once per step (shapes, finiteness, boxes)."""
+    s = noise.s0
+    for h in range(task.horizon):
+        s, a, abar = task.check_inputs("rollout", s, policy(s), adversary(s))
+        s_next = step(s, a, abar, h)
+        yield s, a, abar, s_next
+        s = s_next
+
+
 def rollout_sums(task, policy, adversary, step, noise: CommonNoise):
     """Per-episode sums (J_r, J_u samples [..., n]) of a rollout with s' = step(s, a, abar, h).
 
     ``step`` returns the next state; it is the true f plus noise, or the hallucinated
-    model. Inputs are validated once per step (shapes, finiteness, boxes).
+    model.
     """
-    s = noise.s0
     J_r = J_u = 0.0
-    for h in range(task.horizon):
-        s, a, abar = task.check_inputs("rollout", s, policy(s), adversary(s))
+    for s, a, abar, _ in _steps(task, policy, adversary, step, noise):
         J_r = J_r + task._r(s, a, abar)
         J_u = J_u + task._u(s, a, abar)
-        s = step(s, a, abar, h)
     return J_r, J_u
+
+
+def rollout_path(task, policy, adversary, step, noise: CommonNoise) -> Trajectory:
+    """The whole rollout (states [..., n, H+1, p], actions, rewards, utilities) for audits."""
+    parts = list(_steps(task, policy, adversary, step, noise))
+    states = torch.stack([parts[0][0]] + [p[3] for p in parts], -2)
+    s, a, abar = (torch.stack([p[i] for p in parts], -2) for i in range(3))
+    return Trajectory(states, a, abar, task._r(s, a, abar), task._u(s, a, abar))
 
 
 def true_step(task, noise: CommonNoise, noise_std: float | None = None):

@@ -15,6 +15,8 @@ def max_jacobian_norm(fn: Callable[[torch.Tensor], torch.Tensor], z: torch.Tenso
     """
     z = z.detach().clone().to(torch.float64).requires_grad_(True)
     out = fn(z).reshape(z.shape[0], -1)
+    if not out.requires_grad:  # fn does not depend on z (e.g. a stationary prior's std)
+        return 0.0
     rows = [
         torch.autograd.grad(out[:, j].sum(), z, retain_graph=True)[0] for j in range(out.shape[1])
     ]

@@ -26,6 +26,7 @@ from gp_rhc.config import RunConfig, config_from_dict
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, true_J
 from gp_rhc.information import gamma_paper_increment
+from gp_rhc.models import ExactGPModel
 from gp_rhc.metrics import Ledger, instantaneous_regret, violation
 from gp_rhc.oracles import oracle_pi_star
 from gp_rhc.policies import adversary_policy, agent_policy
@@ -52,7 +53,7 @@ def oracle_value(task, cfg: RunConfig, b: float, out: Path) -> float | None:
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     o = oracle_pi_star(
         task,
-        agent_policy(task),
+        agent_policy(task, cfg.planner.policy),
         adversary_policy(task),
         b,
         noise,
@@ -104,10 +105,39 @@ def evaluate_episode(
         "violation": violation(b, J_u_v),
         "robust_violation": violation(b, float(robust_u.value)),
         "Gamma_increment": float(gamma_paper_increment(sigma)),
+        # sum_h ||sigma_{t-1}(z_{h,t})||_2 along the played episode (lem:opt_pes_rew_util)
+        "sigma_sum": float(sigma.norm(dim=-1).sum()),
+        "L_pi": algo.policy.lipschitz(),
+        "L_pibar": algo.adversary.lipschitz(),
+        **task.logged(traj),
         # the greedy baseline has no confidence set (beta = 0): coverage is not defined
         "coverage": coverage(F, mu, sigma, algo.beta)["joint"] if algo.beta > 0 else math.nan,
         "beta": algo.beta,
     }
+
+
+def save_played(algo, episode: int, out: Path) -> None:
+    """What the lemma audits need of episode t: the played pair (pi_t, pibar_t), the etas
+    and beta_{t-1} of the solve that chose them, and the model's size and hyperparameters
+    before the episode's data (the data itself is in the final checkpoint)."""
+    exact = isinstance(algo.model, ExactGPModel)
+    folder = out / "played"
+    folder.mkdir(exist_ok=True)
+    record = {
+        "episode": episode,
+        "beta": algo.beta,
+        "weight": algo.nu if algo.algorithm == "primal_dual" else algo.lam,
+        "n_data": algo.model.n,
+        "kernel": algo.model.kernel.state_dict() if exact else None,
+        "noise": algo.model.noise.clone() if exact else None,
+        "policy": algo.policy,
+        "adversary": algo.adversary,
+        "etas": {
+            **{f"o_{k}": e for k, e in algo.etas_o.items()},
+            **{f"p_{k}": e for k, e in algo.etas_p.items()},
+        },
+    }
+    _atomic_save(record, folder / f"episode_{episode:04d}.pt")
 
 
 def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = False) -> dict:
@@ -137,6 +167,7 @@ def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = 
         with torch.no_grad():
             traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
         row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, oracle_R, cfg, gen)}
+        save_played(algo, t + 1, out)
         algo.observe(traj)
         row["info_gain"] = float(algo.model.information_gain.sum())
         row.update(algo.plan(gen))

@@ -33,8 +33,10 @@ def build_model(task: Task, cfg: RunConfig):
     """The GP of the config's [model] section over z = (s, a, abar) -> s' - s."""
     m = cfg.model
     d = task.state_dim + task.action_dim + task.adversary_dim
-    cls = ExactGPModel if m.kind == "exact" else SparseGPModel
-    return cls(
+    exact = m.kind == "exact"
+    # a task's known prior mean (the RKHS world's -mean_decay s) is part of the model
+    mean = {"mean": getattr(task, "mean_function", None)} if exact else {}
+    return (ExactGPModel if exact else SparseGPModel)(
         d,
         task.state_dim,
         kernel=m.kernel,
@@ -42,6 +44,7 @@ def build_model(task: Task, cfg: RunConfig):
         outputscale=m.outputscale,
         noise=m.noise,
         hyper=m.hyper,
+        **mean,
     )
 
 
@@ -76,7 +79,8 @@ class RHCUCRL:
         self.nu = 0.0  # the primal-dual multiplier
         self.model = build_model(task, cfg)
         self.schedule = build_schedule(task, cfg)
-        self.policy, self.adversary = agent_policy(task), adversary_policy(task)
+        self.policy = agent_policy(task, cfg.planner.policy)
+        self.adversary = adversary_policy(task)
         self.no_adversary = adversary_policy(task)  # zero parameters: the box's centre
         joint = cfg.planner.eta_mode == "joint"
         names = ["eta"] if joint else ["eta_r", "eta_u"]

@@ -7,6 +7,7 @@ trajectory run over h = 0..H-1 for both reward and utility (see theory/README.md
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -267,6 +268,11 @@ class Task:
             f"estimate: 1.1 x max Jacobian spectral norm over {n} uniform samples of the "
             "operating box (seed 0)",
         )
+
+    def logged(self, trajectory: Trajectory) -> dict:
+        """Task-specific episode metrics logged beside J_r and J_u (the published code's
+        logged reward and cost, where a task has them), averaged over the episodes."""
+        return {"logged_reward": math.nan, "logged_cost": math.nan}
 
     def describe(self) -> dict:
         """A JSON-ready summary: dimensions, horizon, noise, threshold and constants."""

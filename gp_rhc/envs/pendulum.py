@@ -22,7 +22,9 @@ Variants:
   (th ~ U[-pi, pi], thdot ~ U[-1, 1]), H = 200, no process noise, per-step cost
   1[|wrap(th)| > 0.5] (utility 1 - cost, not Lipschitz) with budget 60, so b = 140.
   Its logged reward 20 * sum(-c / 50) and cost are recovered by :meth:`logged_reward` and
-  :meth:`logged_cost`.
+  :meth:`logged_cost`. ``smooth_cost=True`` plans on u = sigmoid((0.5 - |wrap th|) /
+  utility_temperature) instead (Lipschitz, with a gradient); the logged cost stays the
+  indicator count.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class PendulumTask(Task):
         height_threshold: float = 0.7,
         utility_temperature: float = 0.05,
         cost_angle: float = 0.5,
+        smooth_cost: bool = False,
         s0=None,
     ) -> None:
         if variant not in VARIANTS:
@@ -76,6 +79,11 @@ class PendulumTask(Task):
             "utility_temperature", utility_temperature, low=0.0, low_open=True
         )
         self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
+        if not isinstance(smooth_cost, bool):
+            raise TypeError(f"`smooth_cost` must be true or false, got {smooth_cost!r}")
+        if smooth_cost and not paper:
+            raise ValueError("`smooth_cost` applies to variant='paper_code' only")
+        self.smooth_cost = smooth_cost
         speed = MAX_SPEED + self.adversary_scale
         self.c_max = math.pi**2 + 0.1 * speed**2 + 0.001 * MAX_TORQUE**2
         horizon = (200 if paper else 100) if horizon is None else horizon
@@ -100,10 +108,12 @@ class PendulumTask(Task):
             "f": self.estimate_lipschitz("f"),
             "r": Lipschitz(grad_c / self.c_max, "exact: max ||grad c|| on {c <= c_max} / c_max"),
             "u": Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
-            if paper
+            if paper and not smooth_cost
             else Lipschitz(
                 ramp_lipschitz(self.utility_temperature),
-                "bound: |d cos| <= 1 times 1 / (4 utility_temperature)",
+                "bound: |d |wrap th|| <= 1 times 1 / (4 utility_temperature)"
+                if paper
+                else "bound: |d cos| <= 1 times 1 / (4 utility_temperature)",
             ),
         }
 
@@ -121,7 +131,10 @@ class PendulumTask(Task):
 
     def _u(self, s, a, abar):
         if self.variant == "paper_code":
-            return (angle_normalize(s[..., 0]).abs() <= self.cost_angle).to(s.dtype)
+            off = angle_normalize(s[..., 0]).abs()
+            if self.smooth_cost:  # sigmoid((cost_angle - |th|) / temperature)
+                return ramp(-off, -self.cost_angle, self.utility_temperature)
+            return (off <= self.cost_angle).to(s.dtype)
         return ramp(torch.cos(s[..., 0]), self.height_threshold, self.utility_temperature)
 
     def logged_reward(self, trajectory: Trajectory) -> torch.Tensor:
@@ -131,4 +144,12 @@ class PendulumTask(Task):
 
     def logged_cost(self, trajectory: Trajectory) -> torch.Tensor:
         """The paper code's logged episode cost, the count of steps with |theta| > 0.5."""
-        return (1.0 - trajectory.utilities).sum(-1)
+        th = angle_normalize(trajectory.states[..., :-1, 0])
+        return (th.abs() > self.cost_angle).to(th.dtype).sum(-1)
+
+    def logged(self, trajectory: Trajectory) -> dict:
+        """The paper code's logged reward and cost (see the module docstring)."""
+        return {
+            "logged_reward": float(self.logged_reward(trajectory).mean()),
+            "logged_cost": float(self.logged_cost(trajectory).mean()),
+        }

@@ -1,0 +1,420 @@
+"""Lemma audits: both sides of the appendix's lemmas, evaluated on a finished run.
+
+For each episode t the run saved (``played/episode_XXXX.pt``) the pair (pi_t, pibar_t)
+it played, the etas and beta_{t-1} of the solve that chose them, and the model's size
+and hyperparameters before the episode; the data is in ``checkpoint.pt``. The audit
+rebuilds the model of episode t, draws ``particles`` noise sequences (common to the true
+and the hallucinated rollouts, so the lemmas' couplings hold pathwise), and evaluates:
+
+- ``transition_bind``: ||f(s, pi(s), pibar(s)) - f(s', ...)|| <= L_f sqrt(1 + L_pi^2 +
+  L_pibar^2) ||s - s'|| on the pairs (s_h, s~_h) of true and hallucinated states;
+- ``reward_bind`` / ``utility_bind``: |J_g(f) - J_g(f~)| <= L_g sqrt(...) sum_h E||s_h -
+  s~_h||, for every eta of the episode's solves;
+- ``state_bind``: ||s_h - s~_h|| <= 2 beta ((1 + L_f + 2 beta L_sigma) sqrt(...))^{h-1}
+  sum_{h' < h} ||sigma(s_h', ...)||, per particle and step;
+- ``calibration``: max_j |f_j(z) - s_j - mu_j(z)| / (beta sigma_j(z)) <= 1 on the visited
+  inputs (the played episode and the particles' true paths), i.e. f in M_{t-1} there;
+- ``opt_viol_bound``: [b - min_pibar J_u^(o)(pi_t, pibar)]_+ <= c R_max / lam;
+- ``robust_viol_bound``: [b - J_u(f, pi_t, pibar_t)]_+ <= 2 L_u H beta_T^H C^H (1 + alpha)
+  sum_h E||sigma||;
+- ``opt_pes_rew_util``: r_t <= 4 L_{r,lam,u} beta_T^H C^H H sum_h E||sigma||.
+
+Each row holds LHS, RHS and log10(LHS / RHS) (RHS may overflow a float; the ratio is
+computed in log space). A lemma whose constant is unknown (an indicator utility has no
+L_u) or that does not apply (lam = 0) is reported as such, never guessed. Episode 1's
+policy is the random initial one, not chosen by line 9: lemmas about Algorithm 1's choice
+(opt_viol_bound, robust_viol_bound, opt_pes_rew_util) are not counted for it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from gp_rhc import bounds
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
+from gp_rhc.solvers import Player, gradient_play
+
+LEMMAS = (
+    "transition_bind",
+    "reward_bind",
+    "utility_bind",
+    "state_bind",
+    "calibration",
+    "opt_viol_bound",
+    "robust_viol_bound",
+    "opt_pes_rew_util",
+)
+ALGORITHM_LEMMAS = ("opt_viol_bound", "robust_viol_bound", "opt_pes_rew_util")
+AUDIT_STREAM = 2 * 10**6  # generator stream of the audit's draws, apart from the run's
+FIELDS = ("episode", "lemma", "lhs", "rhs", "log10_ratio", "counted", "note")
+
+
+@dataclass(frozen=True)
+class AuditOptions:
+    """Budget and the constants the paper leaves open: c > 2 (lem:opt_viol_bound; the
+    ratio is reported at c = 2, so a ratio <= 1 holds for every c > 2) and R_max = H (the
+    largest value of J_r with r in [0, 1])."""
+
+    particles: int = 16
+    c: float = 2.0
+    minmax_iters: int = 60
+    minmax_restarts: int = 4
+    lsigma_points: int = 2000
+
+
+def _log10(x: float) -> float:
+    return math.log10(x) if x > 0 else -math.inf
+
+
+def _row(t, lemma, lhs, log10_rhs, note="", counted=True) -> dict:
+    ratio = _log10(lhs) - log10_rhs if math.isfinite(log10_rhs) else -math.inf
+    rhs = 10.0**log10_rhs if log10_rhs < 300 else math.inf
+    return dict(
+        episode=t, lemma=lemma, lhs=lhs, rhs=rhs, log10_ratio=ratio, counted=counted, note=note
+    )
+
+
+def _unknown(t, lemma, note) -> dict:
+    return dict(
+        episode=t,
+        lemma=lemma,
+        lhs=math.nan,
+        rhs=math.nan,
+        log10_ratio=math.nan,
+        counted=False,
+        note=note,
+    )
+
+
+def _pairwise_ratio(task, policy, adversary, s, s_tilde, L) -> float:
+    """lem:transition_bind: max over pairs of ||f(s,..) - f(s~,..)|| / (L ||s - s~||), log10."""
+    s, s_tilde = s.reshape(-1, s.shape[-1]), s_tilde.reshape(-1, s.shape[-1])
+    gap = (s - s_tilde).norm(dim=-1)
+    keep = gap > 1e-12
+    if not keep.any():
+        return -math.inf
+    s, s_tilde, gap = s[keep], s_tilde[keep], gap[keep]
+    fs = task._f(s, policy(s), adversary(s))
+    ft = task._f(s_tilde, policy(s_tilde), adversary(s_tilde))
+    return float(((fs - ft).norm(dim=-1) / (L * gap)).max().log10())
+
+
+def _state_bind_ratio(D, sig_norm, beta, C_t) -> float:
+    """lem:state_bind per particle and step h >= 1, in log10 (C_t^{h-1} may overflow)."""
+    H = sig_norm.shape[-1]
+    cum = sig_norm.cumsum(-1)  # [n, H]: sum_{h' < h} for h = 1..H
+    h = torch.arange(1, H + 1, dtype=torch.float64)
+    log_rhs = math.log10(2 * beta) + (h - 1) * math.log10(C_t) + cum.clamp_min(1e-300).log10()
+    log_lhs = D[..., 1:].clamp_min(1e-300).log10()
+    return float((log_lhs - log_rhs).max())
+
+
+def min_optimistic_utility(hm, policy, adversary, eta, opts: AuditOptions, gen) -> float:
+    """min_pibar J_u^(o)(pi, pibar) = min_pibar max_eta J_u(f~): adversaries descend and
+    etas ascend together, ``minmax_restarts`` pairs at once (one from the played pair)."""
+    from gp_rhc.policies import Population
+
+    R = opts.minmax_restarts
+    advs = Population(adversary, R, gen, spread=3.0)
+    etas = Population(eta, R, gen, spread=1.0)
+    noise = hm.noise.stacked(R)
+
+    def per_restart() -> torch.Tensor:
+        step = hm.step(etas, noise)
+        return rollout_path(hm.task, policy, advs, step, noise).J_u.mean(-1)  # [R]
+
+    players = [
+        Player("adversaries", advs, "sum", -1, 0.1, clip=math.inf),
+        Player("etas", etas, "sum", 1, 0.1, clip=math.inf),
+    ]
+    gradient_play(players, lambda: {"sum": per_restart().sum()}, "sum", opts.minmax_iters)
+    with torch.no_grad():
+        return float(per_restart().min())
+
+
+def rebuild_model(task, cfg, data_model, snap):
+    """The exact GP of episode t: the run's model class with the episode's hyperparameters
+    and the first n_data transitions."""
+    from gp_rhc.algorithms.rhc_ucrl import build_model
+
+    model = build_model(task, cfg)
+    model.kernel.load_state_dict(snap["kernel"])
+    model.noise = snap["noise"].clone()
+    n = snap["n_data"]
+    if n:
+        model.set_data(data_model.Z[:n], data_model.Y[:n])
+    return model
+
+
+def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) -> list[dict]:
+    """The lemma rows of one episode (see the module docstring)."""
+    t, beta = snap["episode"], snap["beta"]
+    pi, pibar = snap["policy"], snap["adversary"]
+    H = task.horizon
+    noise = CommonNoise.draw(task, opts.particles, gen)
+    L_pi, L_pibar = pi.lipschitz(), pibar.lipschitz()
+    root = math.sqrt(1 + L_pi**2 + L_pibar**2)
+    rows: list[dict] = []
+    with torch.no_grad():
+        P = rollout_path(task, pi, pibar, true_step(task, noise), noise)
+        Z = P.inputs
+        mu, sig = model.predict(Z)
+        sig_norm = sig.norm(dim=-1)  # [n, H]
+        sigma_sum = float(sig_norm.sum(-1).mean())
+    L_sigma = run_constants["L_sigma"][t]
+    if beta <= 0:
+        return [_unknown(t, lem, "beta = 0: no confidence set") for lem in LEMMAS]
+    # calibration on the visited inputs: the played episode's and the particles' paths
+    n0 = snap["n_data"]
+    visited = torch.cat([run_constants["Z"][n0 : n0 + H], Z.reshape(-1, Z.shape[-1])])
+    with torch.no_grad():
+        m_v, s_v = model.predict(visited)
+        s_part, a, abar = task.split(visited)
+        F = task._f(s_part, a, abar) - s_part
+        ratio = float(((F - m_v).abs() / (beta * s_v)).max())
+    rows.append(_row(t, "calibration", ratio, 0.0, f"max |f - mu| / (beta sigma), beta={beta:.4g}"))
+    hm = HallucinatedModel(task, model, beta, noise)
+    worst = {k: (-math.inf, None) for k in ("transition_bind", "reward_bind", "utility_bind")}
+    worst["state_bind"] = (-math.inf, None)
+    for name, eta in snap["etas"].items():
+        with torch.no_grad():
+            Q = rollout_path(task, pi, pibar, hm.step(eta), noise)
+            D = (P.states - Q.states).norm(dim=-1)  # [n, H+1]
+            gap_sum = float(D[:, :H].sum(-1).mean())
+            checks = {}
+            if task.L_f is not None:
+                checks["transition_bind"] = _pairwise_ratio(
+                    task, pi, pibar, P.states[:, :H], Q.states[:, :H], task.L_f * root
+                )
+                C_t = (1 + task.L_f + 2 * beta * L_sigma) * root
+                checks["state_bind"] = _state_bind_ratio(D, sig_norm, beta, C_t)
+            for lemma, L_g, J, Jt in (
+                ("reward_bind", task.L_r, P.J_r, Q.J_r),
+                ("utility_bind", task.L_u, P.J_u, Q.J_u),
+            ):
+                if L_g is not None:
+                    lhs = float((J.mean() - Jt.mean()).abs())
+                    checks[lemma] = _log10(lhs) - _log10(L_g * root * gap_sum)
+        for lemma, value in checks.items():
+            if value > worst[lemma][0]:
+                worst[lemma] = (value, name)
+    for lemma, (value, name) in worst.items():
+        if name is None:
+            rows.append(_unknown(t, lemma, "a Lipschitz constant is unknown"))
+        else:
+            rows.append(
+                dict(
+                    episode=t,
+                    lemma=lemma,
+                    lhs=math.nan,
+                    rhs=math.nan,
+                    log10_ratio=value,
+                    counted=True,
+                    note=f"worst over etas: {name}, {opts.particles} particles",
+                )
+            )
+    rows += _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, run_constants, row_csv, opts, gen)
+    return rows
+
+
+def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen) -> list[dict]:
+    """The three lemmas about Algorithm 1's choice of (pi_t, pibar_t)."""
+    t, lam, H = snap["episode"], snap["weight"], task.horizon
+    counted = t > 1
+    note0 = "" if counted else "initial policy, not chosen by line 9: not counted"
+    R_max, c = float(H), opts.c
+    rows = []
+    eta_u = snap["etas"].get("o_eta_u", snap["etas"].get("o_eta"))
+    if lam <= 0:
+        rows.append(_unknown(t, "opt_viol_bound", "lam = 0: the lemma needs lam > 0"))
+    else:
+        J_opt = min_optimistic_utility(hm, snap["policy"], snap["adversary"], eta_u, opts, gen)
+        rows.append(
+            _row(
+                t,
+                "opt_viol_bound",
+                max(0.0, b - J_opt),
+                _log10(c * R_max / lam),
+                note0 or f"min_pibar J_u^(o) = {J_opt:.4g}, c = {c:g}, R_max = H",
+                counted,
+            )
+        )
+    log_C_beta = bounds.log10_power_term(K["beta_T"], K["C"], H)
+    viol = max(0.0, b - float(P.J_u.mean()))
+    if task.L_u is None or lam <= 0:
+        rows.append(_unknown(t, "robust_viol_bound", "L_u unknown or lam = 0"))
+    else:
+        rhs = bounds.log10_violation_episode(
+            task.L_u, K["beta_T"], K["C"], H, sigma_sum, c, R_max, lam
+        )
+        rows.append(
+            _row(
+                t,
+                "robust_viol_bound",
+                viol,
+                rhs,
+                note0 or f"C^H beta_T^H = 10^{log_C_beta:.1f}",
+                counted,
+            )
+        )
+    regret = float(row_csv["regret"])
+    if task.L_u is None or math.isnan(regret):
+        rows.append(_unknown(t, "opt_pes_rew_util", "L_u unknown or no oracle (regret unknown)"))
+    else:
+        L = bounds.L_rlu(task.L_r, task.L_u, cfg.lam)
+        rhs = bounds.log10_regret_episode(L, K["beta_T"], K["C"], H, sigma_sum)
+        rows.append(
+            _row(
+                t,
+                "opt_pes_rew_util",
+                max(regret, 0.0),
+                rhs,
+                note0 or f"regret = {regret:.4g}",
+                counted,
+            )
+        )
+    return rows
+
+
+def _snapshots(run_dir: Path) -> list[dict]:
+    files = sorted((run_dir / "played").glob("episode_*.pt"))
+    if not files:
+        raise FileNotFoundError(
+            f"{run_dir / 'played'} has no episode snapshots: audit a run made by this "
+            "version of gp-rhc (runs record played/episode_XXXX.pt)"
+        )
+    return [torch.load(f, weights_only=False) for f in files]
+
+
+def run_constants(task, cfg, algo, snaps, opts: AuditOptions, gen) -> dict:
+    """Run-wide constants of thm:1: L_sigma (estimated per episode), the largest L_pi,
+    L_pibar and L_sigma over the episodes, C from them, and beta_T = max_t beta_t."""
+    from gp_rhc.bounds import C_constant, estimate_L_sigma
+
+    low, high = task.input_low, task.input_high
+    L_sigma = {}
+    for snap in snaps:
+        model = rebuild_model(task, cfg, algo.model, snap)
+        u = torch.rand(opts.lsigma_points, low.shape[0], generator=gen, dtype=torch.float64)
+        n = snap["n_data"] + task.horizon
+        L_sigma[snap["episode"]] = estimate_L_sigma(
+            model, torch.cat([low + (high - low) * u, algo.model.Z[:n]])
+        )
+    L_pi = max(s["policy"].lipschitz() for s in snaps)
+    L_pibar = max(s["adversary"].lipschitz() for s in snaps)
+    L_sig = max(L_sigma.values())
+    L_f = task.L_f
+    return {
+        "L_f": L_f,
+        "L_r": task.L_r,
+        "L_u": task.L_u,
+        "L_pi": L_pi,
+        "L_pibar": L_pibar,
+        "L_sigma": L_sigma,
+        "L_sigma_max": L_sig,
+        "C": None if L_f is None else C_constant(L_f, L_sig, L_pi, L_pibar),
+        "beta_T": max([s["beta"] for s in snaps] + [algo.beta]),
+        "Z": algo.model.Z,
+    }
+
+
+def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[list, dict]:
+    """Audit every recorded episode of a finished run; writes ``audit/lemmas.csv`` (one
+    row per episode and lemma), ``audit/constants.json`` and ``audit/summary.csv``."""
+    from gp_rhc.config import config_from_dict
+    from gp_rhc.envs import make
+    from gp_rhc.metrics import Ledger
+    from gp_rhc.models import ExactGPModel
+    from gp_rhc.runner import generator
+
+    opts = opts or AuditOptions()
+    run_dir = Path(run_dir)
+    for name in ("config.json", "checkpoint.pt", "episodes.csv"):
+        if not (run_dir / name).exists():
+            raise FileNotFoundError(f"{run_dir} is not a run folder: {name} is missing")
+    cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    task = make(cfg.task, **cfg.task_options)
+    b = task.b if cfg.b is None else cfg.b
+    algo = torch.load(run_dir / "checkpoint.pt", weights_only=False)["algorithm"]
+    if not isinstance(algo.model, ExactGPModel):
+        raise ValueError("the lemma audits need the exact GP (model.kind = 'exact')")
+    snaps = _snapshots(run_dir)
+    ledger = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
+    gen = generator(cfg.seed, AUDIT_STREAM)
+    K = run_constants(task, cfg, algo, snaps, opts, gen)
+    rows = []
+    for snap in snaps:
+        model = rebuild_model(task, cfg, algo.model, snap)
+        rows += audit_episode(task, cfg, b, snap, model, K, ledger[snap["episode"]], opts, gen)
+    out = run_dir / "audit"
+    out.mkdir(exist_ok=True)
+    _write_csv(out / "lemmas.csv", rows, FIELDS)
+    table = summarize(rows)
+    _write_csv(out / "summary.csv", table, list(table[0]))
+    constants = {k: v for k, v in K.items() if k != "Z"}
+    constants["L_sigma"] = {str(k): v for k, v in K["L_sigma"].items()}
+    constants.update(H=task.horizon, lam=cfg.lam, b=b, c=opts.c, R_max=float(task.horizon))
+    (out / "constants.json").write_text(json.dumps(constants, indent=2))
+    return rows, constants
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """One line per lemma: episodes counted, worst LHS/RHS (10^max log10 ratio) and where,
+    and whether it held (worst <= 1, with 1e-9 of float slack)."""
+    table = []
+    for lemma in LEMMAS:
+        mine = [r for r in rows if r["lemma"] == lemma and r["counted"]]
+        mine = [r for r in mine if not math.isnan(r["log10_ratio"])]
+        if not mine:
+            notes = {r["note"] for r in rows if r["lemma"] == lemma}
+            table.append(
+                dict(
+                    lemma=lemma,
+                    episodes=0,
+                    worst_ratio=math.nan,
+                    worst_episode="",
+                    holds="unknown",
+                    note="; ".join(sorted(notes))[:80],
+                )
+            )
+            continue
+        worst = max(mine, key=lambda r: r["log10_ratio"])
+        failed = [r["episode"] for r in mine if r["log10_ratio"] > 1e-9 / math.log(10)]
+        table.append(
+            dict(
+                lemma=lemma,
+                episodes=len(mine),
+                worst_ratio=10.0 ** worst["log10_ratio"] if worst["log10_ratio"] > -300 else 0.0,
+                worst_episode=worst["episode"],
+                holds="yes" if not failed else f"NO ({len(failed)} episodes: {failed[:5]})",
+                note=worst["note"][:80],
+            )
+        )
+    return table
+
+
+def format_table(table: list[dict]) -> str:
+    """The audit table as Markdown."""
+    lines = [
+        "| lemma | episodes checked | worst LHS/RHS | at episode | holds |",
+        "|---|---|---|---|---|",
+    ]
+    for r in table:
+        ratio = "unknown" if math.isnan(r["worst_ratio"]) else f"{r['worst_ratio']:.3g}"
+        lines.append(
+            f"| {r['lemma']} | {r['episodes']} | {ratio} | {r['worst_episode']} | {r['holds']} |"
+        )
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, rows: list[dict], fields) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(fields))
+        writer.writeheader()
+        writer.writerows(rows)
