@@ -26,8 +26,8 @@ from gp_rhc.config import RunConfig, config_from_dict
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, true_J
 from gp_rhc.information import gamma_paper_increment
-from gp_rhc.models import ExactGPModel
 from gp_rhc.metrics import Ledger, instantaneous_regret, violation
+from gp_rhc.models import ExactGPModel
 from gp_rhc.oracles import oracle_pi_star
 from gp_rhc.policies import adversary_policy, agent_policy
 from gp_rhc.solvers import best_response
