@@ -152,6 +152,15 @@ def rebuild_model(task, cfg, data_model, snap):
     return model
 
 
+def standardized_errors_of(task, model, Z: torch.Tensor) -> torch.Tensor:
+    """(f(z) - s - mu(z)) / sigma(z) [n, p] on inputs Z [n, d]: noise-free errors, the
+    calibration plot's data."""
+    with torch.no_grad():
+        mu, sigma = model.predict(Z)
+        s, a, abar = task.split(Z)
+        return (task._f(s, a, abar) - s - mu) / sigma
+
+
 def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) -> list[dict]:
     """The lemma rows of one episode (see the module docstring)."""
     t, beta = snap["episode"], snap["beta"]
@@ -264,10 +273,10 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
             )
         )
     regret = float(row_csv["regret"])
-    if task.L_u is None or math.isnan(regret):
+    if (task.L_u is None and lam > 0) or math.isnan(regret):
         rows.append(_unknown(t, "opt_pes_rew_util", "L_u unknown or no oracle (regret unknown)"))
     else:
-        L = bounds.L_rlu(task.L_r, task.L_u, cfg.lam)
+        L = task.L_r if lam == 0 else bounds.L_rlu(task.L_r, task.L_u, lam)
         rhs = bounds.log10_regret_episode(L, K["beta_T"], K["C"], H, sigma_sum)
         rows.append(
             _row(
@@ -348,18 +357,27 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     ledger = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
     gen = generator(cfg.seed, AUDIT_STREAM)
     K = run_constants(task, cfg, algo, snaps, opts, gen)
-    rows = []
+    rows, errors = [], []
     for snap in snaps:
         model = rebuild_model(task, cfg, algo.model, snap)
         rows += audit_episode(task, cfg, b, snap, model, K, ledger[snap["episode"]], opts, gen)
+        n0 = snap["n_data"]
+        z = standardized_errors_of(task, model, algo.model.Z[n0 : n0 + task.horizon])
+        errors += [
+            {"episode": snap["episode"], "output": j, "error": float(e)}
+            for row in z
+            for j, e in enumerate(row)
+        ]
     out = run_dir / "audit"
     out.mkdir(exist_ok=True)
+    _write_csv(out / "errors.csv", errors, ("episode", "output", "error"))
     _write_csv(out / "lemmas.csv", rows, FIELDS)
     table = summarize(rows)
     _write_csv(out / "summary.csv", table, list(table[0]))
     constants = {k: v for k, v in K.items() if k != "Z"}
     constants["L_sigma"] = {str(k): v for k, v in K["L_sigma"].items()}
-    constants.update(H=task.horizon, lam=cfg.lam, b=b, c=opts.c, R_max=float(task.horizon))
+    # the algorithm's own lam: 0 for RH-UCRL, whose config may carry one it ignores
+    constants.update(H=task.horizon, lam=algo.lam, b=b, c=opts.c, R_max=float(task.horizon))
     (out / "constants.json").write_text(json.dumps(constants, indent=2))
     return rows, constants
 

@@ -102,13 +102,27 @@ def log10_violation_bound(
     c R_max / lam, so V_T keeps a T c R_max / lam part, sub-linear only because lam grows
     (lam = T^kappa gives T^{1 - kappa}).
     """
-    a = (
+    return _log10_add(
+        log10_violation_sqrt_term(L_u, beta_T, C, H, T, Gamma_T),
+        log10_violation_lam_term(T, c, R_max, lam),
+    )
+
+
+def log10_violation_sqrt_term(
+    L_u: float, beta_T: float, C: float, H: int, T: int, Gamma_T: float
+) -> float:
+    """log10 of the first term of the V_T bound, 2 L_u beta_T^H C^H H^{3/2} sqrt(T Gamma_T)."""
+    return (
         math.log10(2.0 * L_u)
         + 1.5 * math.log10(H)
         + 0.5 * math.log10(T * Gamma_T)
         + log10_power_term(beta_T, C, H)
     )
-    return _log10_add(a, math.log10(T * c * R_max / lam))
+
+
+def log10_violation_lam_term(T: int, c: float, R_max: float, lam: float) -> float:
+    """log10 of the second term of the V_T bound, T c R_max / lam (linear in T at fixed lam)."""
+    return math.log10(T * c * R_max / lam)
 
 
 def _log10_add(a: float, b: float) -> float:

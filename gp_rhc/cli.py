@@ -80,30 +80,24 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a sweep's unfinished cells, then draw its curves; print where everything is."""
-    from gp_rhc.config import load_config
-    from gp_rhc.envs import make as make_task
-    from gp_rhc.plotting import plot_curves
+    from gp_rhc.plotting import plot_all
     from gp_rhc.sweep import run_sweep
 
     cells = run_sweep(args.sweep, backend=args.backend, workers=args.workers, cluster=args.cluster)
-    cfg = load_config(cells[0].base, **cells[0].overrides)
-    b = make_task(cfg.task, **cfg.task_options).b if cfg.b is None else cfg.b
     out = Path(cells[0].out).parent  # every cell lives in the sweep's out folder
-    png = plot_curves(cells, b, out / "figures")
-    print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)\nfigure:  {png}")
+    figures = plot_all(out)
+    print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)")
+    print("figures: " + ", ".join(str(f) for f in figures))
     return 0
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """Draw the curves of a run folder or of every run folder under a sweep folder."""
-    import json
+    """Draw every figure of a run folder or of the run folders under a sweep folder
+    (auditing runs that have no audit yet)."""
+    from gp_rhc.plotting import plot_all
 
-    from gp_rhc.plotting import plot_curves, run_folders
-
-    cells = run_folders(args.path)
-    summary = json.loads((Path(cells[0].out) / "summary.json").read_text())
-    png = plot_curves(cells, summary["b"], Path(args.path) / "figures")
-    print(f"figure:  {png} ({len(cells)} runs)")
+    for png in plot_all(args.path):
+        print(f"figure:  {png}")
     return 0
 
 

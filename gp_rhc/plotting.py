@@ -1,88 +1,452 @@
-"""Figures. Each figure is saved as PNG and SVG, with the data it draws beside it as CSV."""
+"""Figures. Each figure is saved as PNG and SVG, with the data it draws beside it as CSV.
+
+``plot_all(run_or_sweep_dir)`` draws, for the run folders at or under a path:
+
+1. ``bounds``: R_T and V_T (mean, 95% band over seeds) against the explicit bounds of
+   thm:1 on a log axis, the fitted log-log slope of R_T with its interval, and
+   R_T / sqrt(T Gamma_T);
+2. ``calibration``: nominal vs observed coverage of the new transitions, and the
+   per-episode coverage against 1 - delta;
+3. ``information``: I_T and Gamma_T against T with the kernel's rate curve;
+4. ``curves``: reward and utility per episode (played and robust) with the threshold;
+5. ``paper_style``: reward and cost (H - J_u) per episode against true transitions, with
+   the budget, as the paper's figures draw them;
+6. ``audit``: log10 LHS/RHS per episode for each lemma (above 0 = the lemma failed).
+"""
 
 from __future__ import annotations
 
 import csv
+import json
+import math
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-
-def _series(cells) -> dict:
-    """{algorithm: {column: [episodes x seeds] array}} from the cells' episodes.csv."""
-    from gp_rhc.metrics import Ledger
-
-    grouped: dict = defaultdict(lambda: defaultdict(list))
-    for cell in cells:
-        rows = Ledger.read(Path(cell.out) / "episodes.csv")
-        algorithm = cell.overrides["algorithm"]
-        for col in ("J_r", "J_u", "robust_J_r", "robust_J_u", "R_T", "V_T"):
-            grouped[algorithm][col].append([float(r[col]) for r in rows])
-    return {
-        a: {c: np.array(v, dtype=float).T for c, v in cols.items()} for a, cols in grouped.items()
-    }
+LEVELS = np.linspace(0.05, 0.99, 48)
 
 
-def plot_curves(cells, b: float, out_dir: str | Path, name: str = "curves") -> Path:
-    """Per-episode reward and utility (played and robust) and R_T, V_T per algorithm.
+@dataclass
+class RunData:
+    """One run folder: its config, ledger rows and (when audited) constants and rows."""
 
-    Mean over seeds with a band of +-1.96 standard errors; the threshold b is drawn on
-    the utility panel.
-    """
+    folder: Path
+    cfg: dict
+    rows: list
+    constants: dict | None = None
+
+    @property
+    def label(self) -> str:
+        return self.cfg["algorithm"]
+
+    def col(self, name: str) -> np.ndarray:
+        return np.array([float(r[name]) for r in self.rows], dtype=float)
+
+    def audit_file(self, name: str) -> list:
+        path = self.folder / "audit" / name
+        return _read_csv(path) if path.exists() else []
+
+
+def _read_csv(path: Path) -> list:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def load_runs(path: str | Path, audit: bool = True) -> list[RunData]:
+    """The run folders at or under ``path``; with ``audit=True`` a run without
+    ``audit/constants.json`` is audited first (the bounds need L_sigma and C)."""
+    from gp_rhc.audit import audit_run
+
+    runs = []
+    for cell in run_folders(path):
+        folder = Path(cell.out)
+        cfg = json.loads((folder / "config.json").read_text())
+        rows = _read_csv(folder / "episodes.csv")
+        if not rows:
+            continue
+        constants_path = folder / "audit" / "constants.json"
+        if audit and not constants_path.exists() and (folder / "played").exists():
+            try:
+                audit_run(folder)
+            except ValueError as err:  # e.g. a sparse model: no audit, no bound
+                print(f"no audit for {folder}: {err}")
+        constants = json.loads(constants_path.read_text()) if constants_path.exists() else None
+        runs.append(RunData(folder, cfg, rows, constants))
+    if not runs:
+        raise FileNotFoundError(f"no run with episodes at or under {path}")
+    labels = {r.cfg["task"] for r in runs}
+    if len(labels) > 1:  # several tasks: name each series by task too
+        for r in runs:
+            r.cfg = {**r.cfg, "algorithm": f"{r.cfg['task']}/{r.cfg['algorithm']}"}
+    return runs
+
+
+def _groups(runs: list[RunData]) -> dict:
+    grouped: dict = defaultdict(list)
+    for r in runs:
+        grouped[r.label].append(r)
+    return dict(grouped)
+
+
+def mean_band(series: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, mean, half-width of the 95% band = 1.96 standard errors) over seeds, on the
+    episodes every seed has; the band is zero for one seed."""
+    n = min(len(x) for x in series)
+    data = np.stack([x[:n] for x in series], 1)
+    mean = data.mean(1)
+    band = (
+        1.96 * data.std(1, ddof=1) / np.sqrt(data.shape[1])
+        if data.shape[1] > 1
+        else np.zeros_like(mean)
+    )
+    return np.arange(1, n + 1), mean, band
+
+
+def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
+    """Slope of log R_T on log T with a 95% interval: per seed by least squares over the
+    episodes with R_T > 0, then mean and Student-t interval over seeds; with one seed the
+    least-squares standard error gives the interval. NaN when too few points."""
+    from scipy import stats
+
+    slopes, ses = [], []
+    for R in series:
+        T = np.arange(1, len(R) + 1, dtype=float)
+        keep = np.isfinite(R) & (R > 0)
+        if keep.sum() < 3:
+            continue
+        fit = stats.linregress(np.log(T[keep]), np.log(R[keep]))
+        slopes.append(fit.slope)
+        ses.append(fit.stderr)
+    if not slopes:
+        return math.nan, math.nan, math.nan
+    if len(slopes) == 1:
+        return slopes[0], slopes[0] - 1.96 * ses[0], slopes[0] + 1.96 * ses[0]
+    m, sd = float(np.mean(slopes)), float(np.std(slopes, ddof=1))
+    w = stats.t.ppf(0.975, len(slopes) - 1) * sd / math.sqrt(len(slopes))
+    return m, m - w, m + w
+
+
+def log10_bounds(run: RunData) -> dict | None:
+    """Per-T log10 of thm:1's explicit bounds for one run (bounds.log10_regret_bound and
+    log10_violation_bound with beta_T = max_{t <= T} beta_t, the run's C, and Gamma_T from
+    the ledger), and the two terms of the V_T bound apart. None when a constant is unknown."""
+    from gp_rhc import bounds
+
+    K = run.constants
+    if K is None or K.get("C") is None:
+        return None
+    H, lam, c, R_max = K["H"], K["lam"], K["c"], K["R_max"]
+    if K.get("L_u") is None and lam > 0:  # L_{r,lam,u} needs L_u
+        return None
+    beta = np.maximum.accumulate(run.col("beta"))
+    Gamma = run.col("Gamma")
+    L = K["L_r"] if lam == 0 else bounds.L_rlu(K["L_r"], K["L_u"], lam)
+    out = defaultdict(list)
+    for T, (b_T, G) in enumerate(zip(beta, Gamma, strict=True), start=1):
+        if G <= 0:
+            return None
+        out["R_T"].append(bounds.log10_regret_bound(L, b_T, K["C"], H, T, G))
+        if lam > 0:  # without a penalty (RH-UCRL) there is no violation bound
+            out["V_T"].append(
+                bounds.log10_violation_bound(K["L_u"], b_T, K["C"], H, T, G, c, R_max, lam)
+            )
+            out["V_T_sqrt_term"].append(
+                bounds.log10_violation_sqrt_term(K["L_u"], b_T, K["C"], H, T, G)
+            )
+            out["V_T_lam_term"].append(bounds.log10_violation_lam_term(T, c, R_max, lam))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _save(fig, table: list[dict], out_dir: Path, name: str) -> Path:
+    """Save the figure as PNG and SVG and its data as CSV; returns the PNG's path."""
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / f"{name}.png"
+    fig.savefig(png, dpi=110)
+    fig.savefig(out_dir / f"{name}.svg")
+    plt.close(fig)
+    fields = list(dict.fromkeys(k for row in table for k in row))
+    with open(out_dir / f"{name}.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields or ["empty"])
+        writer.writeheader()
+        writer.writerows(table)
+    return png
+
+
+def _subplots(n: int, title: str):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    series = _series(cells)
-    panels = [
-        ("J_r", "robust_J_r", "reward per episode  J_r"),
-        ("J_u", "robust_J_u", "utility per episode  J_u"),
-        ("R_T", None, "cumulative regret  R_T"),
-        ("V_T", None, "cumulative violation  V_T"),
+    fig, axes = plt.subplots(
+        1, n, figsize=(max(4.6 * n, 7.5), 4), constrained_layout=True, squeeze=False
+    )
+    fig.suptitle(title)
+    return fig, axes[0]
+
+
+def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None):
+    x = t if x is None else x
+    (line,) = ax.plot(x, mean, style, label=label, color=color)
+    ax.fill_between(x, mean - band, mean + band, alpha=0.2, color=line.get_color())
+    table += [
+        {"series": series, "label": label, "x": float(xi), "mean": float(m), "band": float(w)}
+        for xi, m, w in zip(x, mean, band, strict=True)
     ]
-    fig, axes = plt.subplots(1, 4, figsize=(17, 4), constrained_layout=True)
-    table = []
-    for ax, (col, robust, title) in zip(axes, panels, strict=True):
-        for algorithm, cols in series.items():
-            for key, style in ((col, "-"), (robust, "--")):
-                if key is None:
-                    continue
-                data = cols[key]
-                t = np.arange(1, data.shape[0] + 1)
-                mean = data.mean(1)
-                band = (
-                    1.96 * data.std(1, ddof=1) / np.sqrt(data.shape[1])
-                    if data.shape[1] > 1
-                    else np.zeros_like(mean)
-                )
-                label = f"{algorithm}" + (" (best-response adversary)" if key == robust else "")
-                ax.plot(t, mean, style, label=label)
-                ax.fill_between(t, mean - band, mean + band, alpha=0.2)
-                table += [
-                    {"algorithm": algorithm, "series": key, "episode": int(i), "mean": m, "band": w}
-                    for i, m, w in zip(t, mean, band, strict=True)
-                ]
-        if col == "J_u":
-            ax.axhline(b, color="k", lw=1, ls=":", label=f"threshold b = {b:g}")
-        ax.set_title(title)
-        ax.set_xlabel("episode t")
-        ax.set_ylabel(title.split("  ")[-1])
-    axes[1].legend(fontsize=7)
-    axes[2].legend(fontsize=7)
-    fig.suptitle(f"{', '.join(series)}: mean over seeds, 95% band ({len(cells)} runs)")
-    png = out_dir / f"{name}.png"
-    fig.savefig(png, dpi=110)
-    fig.savefig(out_dir / f"{name}.svg")
-    plt.close(fig)
-    with open(out_dir / f"{name}.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["algorithm", "series", "episode", "mean", "band"])
-        writer.writeheader()
-        writer.writerows(table)
-    return png
+    return line
+
+
+def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
+    """Figure 1: R_T, V_T against their bounds (log axis), slope of R_T, R_T/sqrt(T Gamma_T)."""
+    fig, ax = _subplots(4, "Measured R_T, V_T against thm:1's explicit bounds (95% bands)")
+    table: list[dict] = []
+    for k, (label, group) in enumerate(_groups(runs).items()):
+        color = f"C{k}"
+        R = [r.col("R_T") for r in group]
+        slope, lo, hi = fit_loglog_slope(R)
+        t, m, w = mean_band(R)
+        name = f"{label}: slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
+        _band(ax[0], table, name, "R_T", t, m, w, color=color)
+        t, m, w = mean_band([r.col("V_T") for r in group])
+        _band(ax[1], table, label, "V_T", t, m, w, color=color)
+        ratio = [
+            r.col("R_T") / np.sqrt(np.arange(1, len(r.rows) + 1) * r.col("Gamma")) for r in group
+        ]
+        t, m, w = mean_band(ratio)
+        _band(ax[3], table, label, "R_T/sqrt(T Gamma_T)", t, m, w, color=color)
+        logs = [b for b in (log10_bounds(r) for r in group) if b is not None]
+        for key, style in (("R_T", "-"), ("V_T", "--"), ("V_T_lam_term", ":")):
+            if logs and key in logs[0]:  # mean of log10 over seeds: the geometric mean
+                t, m, w = mean_band([b[key] for b in logs])
+                name = f"{label}: log10 bound {key}"
+                _band(ax[2], table, name, f"log10_bound_{key}", t, m, w, style, color=color)
+                if key in ("R_T", "V_T"):
+                    axis = ax[0] if key == "R_T" else ax[1]
+                    axis.plot(
+                        t, 10.0 ** np.minimum(m, 300), ":", color=color, label=f"{label}: bound"
+                    )
+    for a, title, ylabel in (
+        (ax[0], "cumulative robust regret R_T", "R_T (reward units, log)"),
+        (ax[1], "cumulative violation V_T", "V_T (utility units, log)"),
+        (ax[2], "log10 of the bounds (R_T, V_T, T c R_max / lam)", "log10 bound"),
+        (ax[3], "R_T / sqrt(T Gamma_T)", "ratio"),
+    ):
+        a.set_title(title, fontsize=10)
+        a.set_xlabel("episode T")
+        a.set_ylabel(ylabel)
+        a.legend(fontsize=6)
+    from matplotlib.ticker import ScalarFormatter
+
+    for a in ax[:2]:
+        a.set_xscale("log")
+        a.set_yscale("log")
+        a.xaxis.set_major_formatter(ScalarFormatter())
+        a.xaxis.set_minor_formatter(ScalarFormatter())
+    return _save(fig, table, out_dir, "bounds")
+
+
+def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
+    """Figure 2: nominal vs observed coverage of the new transitions (pooled over episodes
+    and seeds), and per-episode coverage at beta_t against 1 - delta."""
+    fig, ax = _subplots(2, "Calibration of the model on each episode's new transitions")
+    table: list[dict] = []
+    ax[0].plot([0, 1], [0, 1], "k:", lw=1, label="perfect calibration")
+    for label, group in _groups(runs).items():
+        errors = np.array([float(e["error"]) for r in group for e in r.audit_file("errors.csv")])
+        if errors.size:
+            z = math.sqrt(2) * np.array([float(torch_erfinv(c)) for c in LEVELS])
+            observed = (np.abs(errors)[None, :] <= z[:, None]).mean(1)
+            ax[0].plot(LEVELS, observed, label=f"{label} ({errors.size} errors)")
+            table += [
+                {
+                    "series": "reliability",
+                    "label": label,
+                    "x": float(c),
+                    "mean": float(o),
+                    "band": 0.0,
+                }
+                for c, o in zip(LEVELS, observed, strict=True)
+            ]
+        cov = [r.col("coverage") for r in group]
+        if all(np.isfinite(c).any() for c in cov):
+            t, m, w = mean_band(cov)
+            _band(ax[1], table, label, "coverage", t, m, w, "-o")
+    delta = runs[0].cfg["beta"]["delta"]
+    ax[1].axhline(1 - delta, color="k", ls=":", lw=1, label=f"1 - delta = {1 - delta:g}")
+    ax[0].set(
+        xlabel="nominal coverage (Gaussian interval)",
+        ylabel="observed coverage",
+        title="reliability of mu +- z sigma",
+    )
+    ax[1].set(
+        xlabel="episode t",
+        ylabel="fraction of new transitions covered",
+        title="coverage of |f - mu| <= beta_t sigma",
+    )
+    for a in ax:
+        a.legend(fontsize=7)
+    return _save(fig, table, out_dir, "calibration")
+
+
+def torch_erfinv(x: float) -> float:
+    import torch
+
+    return float(torch.erfinv(torch.tensor(x, dtype=torch.float64)))
+
+
+def plot_information(runs: list[RunData], out_dir: Path) -> Path:
+    """Figure 3: I_T (realized information gain) and Gamma_T against T with the kernel's
+    rate of gamma_T (constants dropped, scaled to the last point of I_T)."""
+    import torch
+
+    from gp_rhc.information import gamma_rate
+
+    fig, ax = _subplots(2, "Information gain I_T and the paper's Gamma_T")
+    table: list[dict] = []
+    for label, group in _groups(runs).items():
+        cfg, H = group[0].cfg, group[0].constants["H"] if group[0].constants else None
+        for axis, key in ((0, "info_gain"), (1, "Gamma")):
+            t, m, w = mean_band([r.col(key) for r in group])
+            _band(ax[axis], table, label, key, t, m, w)
+        d = len(group[0].rows[0]) and _input_dim(cfg)
+        n = t * (H or 1)
+        rate = gamma_rate(cfg["model"]["kernel"], torch.tensor(n, dtype=torch.float64), d).numpy()
+        scaled = rate * m[-1] / rate[-1] if rate[-1] > 0 else rate
+        ax[0].plot(t, scaled, ":", label=f"{label}: {cfg['model']['kernel']} rate in n = T H")
+        table += [
+            {"series": "rate", "label": label, "x": float(x), "mean": float(v), "band": 0.0}
+            for x, v in zip(t, scaled, strict=True)
+        ]
+    ax[0].set(xlabel="episode T", ylabel="I_T (nats, summed over outputs)", title="I_T")
+    ax[1].set(xlabel="episode T", ylabel="Gamma_T = sum ||sigma||^2", title="Gamma_T")
+    for a in ax:
+        a.legend(fontsize=7)
+    return _save(fig, table, out_dir, "information")
+
+
+def _input_dim(cfg: dict) -> int:
+    from gp_rhc.envs import make
+
+    task = make(cfg["task"], **cfg["task_options"])
+    return task.state_dim + task.action_dim + task.adversary_dim
+
+
+def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
+    """Figure 4: reward and utility per episode (played and best-response adversary)."""
+    fig, ax = _subplots(2, "Reward and utility per episode (mean, 95% band over seeds)")
+    table: list[dict] = []
+    for label, group in _groups(runs).items():
+        for axis, key in ((0, "J_r"), (0, "robust_J_r"), (1, "J_u"), (1, "robust_J_u")):
+            t, m, w = mean_band([r.col(key) for r in group])
+            style = "--" if key.startswith("robust") else "-"
+            name = label + (" (best-response adversary)" if style == "--" else "")
+            _band(ax[axis], table, name, key, t, m, w, style)
+    b = _threshold(runs[0])
+    ax[1].axhline(b, color="k", lw=1, ls=":", label=f"threshold b = {b:g}")
+    ax[0].set(xlabel="episode t", ylabel="J_r (sum of r in [0, 1])", title="reward J_r")
+    ax[1].set(xlabel="episode t", ylabel="J_u (sum of u in [0, 1])", title="utility J_u")
+    for a in ax:
+        a.legend(fontsize=7)
+    return _save(fig, table, out_dir, "curves")
+
+
+def _threshold(run: RunData) -> float:
+    summary = run.folder / "summary.json"
+    if summary.exists():
+        return json.loads(summary.read_text())["b"]
+    from gp_rhc.envs import make
+
+    return (
+        run.cfg["b"]
+        if run.cfg["b"] is not None
+        else make(run.cfg["task"], **run.cfg["task_options"]).b
+    )
+
+
+def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:
+    """Figure 5: reward and cost per episode against true transitions, with the budget,
+    as the paper's figures; ``anchors`` {label: (transitions, reward, cost)} are drawn too
+    (the paper's published curves). The published code's logged reward and cost are used
+    where a task has them."""
+    fig, ax = _subplots(2, "Reward and cost per episode against true transitions")
+    table: list[dict] = []
+    H = None
+    logged = all(np.isfinite(r.col("logged_reward")).all() for r in runs)
+    for label, group in _groups(runs).items():
+        H = group[0].constants["H"] if group[0].constants else _horizon(group[0].cfg)
+        if logged:
+            reward = [r.col("logged_reward") for r in group]
+            cost = [r.col("logged_cost") for r in group]
+        else:
+            reward = [r.col("J_r") for r in group]
+            cost = [H - r.col("J_u") for r in group]
+        t, m, w = mean_band(reward)
+        _band(ax[0], table, label, "reward", t, m, w, x=t * H)
+        t, m, w = mean_band(cost)
+        _band(ax[1], table, label, "cost", t, m, w, x=t * H)
+    for label, (x, reward, cost) in (anchors or {}).items():
+        ax[0].plot(x, reward, lw=0.8, alpha=0.7, label=f"{label} (published)")
+        ax[1].plot(x, cost, lw=0.8, alpha=0.7, label=f"{label} (published)")
+    budget = H - _threshold(runs[0])
+    ax[1].axhline(budget, color="k", lw=1, ls=":", label=f"budget H - b = {budget:g}")
+    unit = "logged by the paper's code" if logged else "sum of r"
+    ax[0].set(xlabel="true transitions", ylabel=f"reward per episode ({unit})", title="reward")
+    ax[1].set(xlabel="true transitions", ylabel="cost per episode (steps unsafe)", title="cost")
+    if anchors:
+        for a in ax:
+            a.set_xscale("log")
+    for a in ax:
+        a.legend(fontsize=7)
+    return _save(fig, table, out_dir, "paper_style")
+
+
+def _horizon(cfg: dict) -> int:
+    from gp_rhc.envs import make
+
+    return make(cfg["task"], **cfg["task_options"]).horizon
+
+
+def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
+    """Figure 6: log10(LHS / RHS) per episode for each lemma, worst over the runs."""
+    from gp_rhc.audit import LEMMAS
+
+    fig, ax = _subplots(1, "Lemma audits: log10 LHS/RHS per episode (above 0: violated)")
+    table: list[dict] = []
+    for lemma in LEMMAS:
+        worst: dict = {}
+        for r in runs:
+            for row in r.audit_file("lemmas.csv"):
+                v = float(row["log10_ratio"])
+                if row["lemma"] == lemma and row["counted"] == "True" and math.isfinite(v):
+                    e = int(row["episode"])
+                    worst[e] = max(worst.get(e, -math.inf), v)
+        if worst:
+            e = sorted(worst)
+            ax[0].plot(e, [worst[i] for i in e], "-o", ms=3, label=lemma)
+            table += [{"series": lemma, "x": i, "mean": worst[i]} for i in e]
+    ax[0].axhline(0.0, color="k", lw=1, ls=":", label="LHS = RHS")
+    ax[0].set(xlabel="episode t", ylabel="log10(LHS / RHS), worst over runs")
+    ax[0].legend(fontsize=7)
+    return _save(fig, table, out_dir, "audit")
+
+
+def plot_all(path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Every figure for the runs at or under ``path`` into ``out_dir`` (path/figures)."""
+    runs = load_runs(path)
+    out_dir = Path(path) / "figures" if out_dir is None else Path(out_dir)
+    figures = [plot_curves(runs, out_dir), plot_paper_style(runs, out_dir)]
+    if any(r.constants for r in runs):
+        figures += [
+            plot_bounds(runs, out_dir),
+            plot_calibration(runs, out_dir),
+            plot_information(runs, out_dir),
+            plot_audit(runs, out_dir),
+        ]
+    return figures
 
 
 def run_folders(path: str | Path) -> list:

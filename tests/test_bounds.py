@@ -13,6 +13,8 @@ from gp_rhc.bounds import (
     log10_regret_episode,
     log10_violation_bound,
     log10_violation_episode,
+    log10_violation_lam_term,
+    log10_violation_sqrt_term,
 )
 
 
@@ -65,3 +67,15 @@ def test_L_sigma_estimate_bounds_finite_difference_slopes():
     y = x + 1e-4 * torch.randn(2000, 2, generator=g, dtype=torch.float64)
     slopes = (model.predict(x)[1] - model.predict(y)[1]).norm(dim=-1) / (x - y).norm(dim=-1)
     assert 0.5 * L < float(slopes.max()) <= 1.05 * L
+
+
+def test_violation_bound_is_the_sum_of_its_terms():
+    args = (0.5, 1.2, 3.0, 4, 10, 0.7)
+    total = log10_violation_bound(*args, 2.0, 4.0, 50.0)
+    parts = 10 ** log10_violation_sqrt_term(*args) + 10 ** log10_violation_lam_term(
+        10, 2.0, 4.0, 50.0
+    )
+    assert 10**total == pytest.approx(parts, rel=1e-12)
+    assert 10 ** log10_violation_lam_term(10, 2.0, 4.0, 50.0) == pytest.approx(10 * 2 * 4 / 50)
+    direct = 2 * 0.5 * 1.2**4 * 3.0**4 * 4**1.5 * math.sqrt(10 * 0.7)
+    assert 10 ** log10_violation_sqrt_term(*args) == pytest.approx(direct, rel=1e-12)

@@ -26,3 +26,19 @@ def test_bad_config_is_reported_without_a_traceback(tmp_path, capsys):
     bad.write_text('task = "rkhs"\nalgorithm = "rhc_ucrl"\nepisodes = 2\nlamda = 1.0\n')
     assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "unknown config key(s) ['lamda']" in capsys.readouterr().err
+
+
+def test_audit_and_plot_commands(tmp_path, capsys):
+    from pathlib import Path
+
+    theory = Path(__file__).parent / "fixtures" / "rkhs_theory.toml"
+    out = tmp_path / "run"
+    assert main(["run", str(theory), "--out", str(out)]) == 0
+    assert main(["audit", str(out), "--particles", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "| calibration | 4 |" in printed and "beta_T =" in printed
+    assert (out / "audit" / "lemmas.csv").exists()
+    assert main(["plot", str(out)]) == 0
+    assert (out / "figures" / "bounds.png").exists()
+    assert main(["audit", str(tmp_path / "nothing")]) == 2
+    assert "is not a run folder" in capsys.readouterr().err

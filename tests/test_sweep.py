@@ -72,8 +72,11 @@ def test_plot_command_draws_a_sweep_folder_and_saves_its_data(tmp_path, capsys):
     assert (fig / "curves.png").stat().st_size > 10_000 and (fig / "curves.svg").exists()
     with open(fig / "curves.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert {r["algorithm"] for r in rows} == {"rhc_ucrl", "rh_ucrl"}
-    assert {r["series"] for r in rows} >= {"J_r", "robust_J_r", "J_u", "R_T", "V_T"}
+    assert {r["label"] for r in rows if r["series"] == "J_r"} == {"rhc_ucrl", "rh_ucrl"}
+    assert {r["series"] for r in rows} == {"J_r", "robust_J_r", "J_u", "robust_J_u"}
+    with open(fig / "bounds.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["series"] for r in rows} >= {"R_T", "V_T", "log10_bound_R_T"}
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["plot", str(empty)]) == 2

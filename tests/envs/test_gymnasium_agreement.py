@@ -77,6 +77,20 @@ def test_paper_code_pendulum_reproduces_the_published_setting():
         assert np.allclose(env.state, traj.states[0, h + 1].numpy(), atol=1e-9)
     assert float(task.logged_reward(traj)[0]) == pytest.approx(logged_reward, abs=1e-8)
     assert float(task.logged_cost(traj)[0]) == logged_cost
+    # the smoothed variant plans on a sigmoid but logs the same indicator count
+    smooth = make("pendulum", variant="paper_code", smooth_cost=True)
+    traj_s = smooth.rollout(constant([torque], 1), constant(push, 2), n=1, s0=s0)
+    assert float(smooth.logged_cost(traj_s)[0]) == logged_cost
+    assert smooth.logged(traj_s) == {
+        "logged_reward": pytest.approx(logged_reward, abs=1e-8),
+        "logged_cost": logged_cost,
+    }
+    off = (traj_s.states[0, :-1, 0] + math.pi) % (2 * math.pi) - math.pi
+    expected_u = torch.sigmoid((0.5 - off.abs()) / smooth.utility_temperature)
+    assert torch.allclose(traj_s.utilities[0], expected_u)
+    assert smooth.L_u == pytest.approx(1 / (4 * smooth.utility_temperature))
+    with pytest.raises(ValueError, match="`smooth_cost` applies to variant='paper_code' only"):
+        make("pendulum", smooth_cost=True)
 
 
 def test_gymnasium_cost_matches_gymnasium_formula():

@@ -11,8 +11,11 @@ from gp_rhc.envs import TASKS, make
 
 from .helpers import constant, random_inputs
 
-VARIANTS = [(name, {}) for name in TASKS] + [("pendulum", {"variant": "paper_code"})]
-IDS = [n + ("-paper_code" if kw else "") for n, kw in VARIANTS]
+VARIANTS = [(name, {}) for name in TASKS] + [
+    ("pendulum", {"variant": "paper_code"}),
+    ("pendulum", {"variant": "paper_code", "smooth_cost": True}),
+]
+IDS = [n + "".join(f"-{v}" for v in kw.values()) for n, kw in VARIANTS]
 
 
 def test_registry_names_are_exactly_the_six_tasks():

@@ -1,0 +1,55 @@
+"""Figures render from a small audited run and draw the expected series (via their CSV)."""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gp_rhc.audit import AuditOptions, audit_run
+from gp_rhc.config import load_config
+from gp_rhc.plotting import fit_loglog_slope, mean_band, plot_all
+from gp_rhc.runner import run
+
+THEORY = Path(__file__).parent / "fixtures" / "rkhs_theory.toml"
+
+
+def series(path):
+    with open(path) as fh:
+        return {(r.get("series"), r.get("label")) for r in csv.DictReader(fh)}
+
+
+def test_every_figure_renders_with_its_series(tmp_path):
+    for seed in (0, 1):
+        folder = tmp_path / f"s{seed}"
+        run(load_config(THEORY, seed=seed), folder)
+        audit_run(folder, AuditOptions(particles=4, minmax_iters=10, lsigma_points=200))
+    figures = plot_all(tmp_path)
+    names = {f.stem for f in figures}
+    assert names == {"curves", "paper_style", "bounds", "calibration", "information", "audit"}
+    for f in figures:
+        assert f.exists() and f.with_suffix(".svg").exists() and f.with_suffix(".csv").exists()
+    bounds = {s for s, _ in series(tmp_path / "figures" / "bounds.csv")}
+    assert {"R_T", "V_T", "R_T/sqrt(T Gamma_T)", "log10_bound_R_T", "log10_bound_V_T"} <= bounds
+    assert {"reliability", "coverage"} <= {
+        s for s, _ in series(tmp_path / "figures" / "calibration.csv")
+    }
+    assert {"info_gain", "Gamma", "rate"} <= {
+        s for s, _ in series(tmp_path / "figures" / "information.csv")
+    }
+    audit_series = {s for s, _ in series(tmp_path / "figures" / "audit.csv")}
+    assert {"calibration", "state_bind", "reward_bind"} <= audit_series
+    with open(tmp_path / "figures" / "bounds.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["series"] == "log10_bound_R_T"]
+    assert len(rows) == 4 and all(math.isfinite(float(r["mean"])) for r in rows)
+
+
+def test_mean_band_and_loglog_slope():
+    t, m, w = mean_band([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
+    assert list(t) == [1, 2] and list(m) == [2.0, 3.0]
+    assert w[0] == pytest.approx(1.96 * math.sqrt(2.0) / math.sqrt(2))
+    T = np.arange(1, 51, dtype=float)
+    slope, lo, hi = fit_loglog_slope([3 * T**0.5, 2 * T**0.5 * (1 + 0.01 * np.sin(T))])
+    assert slope == pytest.approx(0.5, abs=0.01) and lo <= slope <= hi
+    assert math.isnan(fit_loglog_slope([np.zeros(5)])[0])
