@@ -83,7 +83,9 @@ class RunConfig:
     episodes: int
     seed: int = 0
     lam: float = 50.0
+    lam_kappa: float | None = None  # lam = episodes^kappa (thm:1), kappa in (0, 1/2)
     b: float | None = None
+    label: str = ""  # the run's name in figures (the algorithm's by default)
     task_options: dict = field(default_factory=dict)
     model: ModelConfig = field(default_factory=ModelConfig)
     beta: BetaConfig = field(default_factory=BetaConfig)
@@ -105,6 +107,10 @@ class RunConfig:
             raise ValueError(f"config key `episodes` must be >= 1, got {self.episodes}")
         if self.lam < 0:
             raise ValueError(f"config key `lam` must be >= 0, got {self.lam}")
+        if self.lam_kappa is not None and not 0.0 < self.lam_kappa < 0.5:
+            raise ValueError(
+                f"config key `lam_kappa` must be in (0, 1/2) (lam = T^kappa), got {self.lam_kappa}"
+            )
         choices = {
             ("model", "kind"): ("exact", "sparse"),
             ("model", "hyper"): ("fixed", "fitted"),
@@ -186,7 +192,8 @@ def config_from_dict(data: dict) -> RunConfig:
 
 
 def load_config(path: str | Path, **overrides) -> RunConfig:
-    """Read and validate a TOML run configuration; ``overrides`` replace top-level keys."""
+    """Read and validate a TOML run configuration; ``overrides`` replace top-level keys
+    (a table, e.g. ``beta={"schedule": "rkhs"}``, merges into the file's table)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"config file {path} does not exist")
@@ -195,5 +202,15 @@ def load_config(path: str | Path, **overrides) -> RunConfig:
             data = tomllib.load(fh)
         except tomllib.TOMLDecodeError as err:
             raise ValueError(f"config file {path} is not valid TOML: {err}") from None
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    return config_from_dict(data)
+    return config_from_dict(merge(data, {k: v for k, v in overrides.items() if v is not None}))
+
+
+def merge(data: dict, overrides: dict) -> dict:
+    """``data`` with ``overrides`` applied; a table (dict) merges into the table it replaces."""
+    out = dict(data)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out

@@ -39,7 +39,7 @@ class RunData:
 
     @property
     def label(self) -> str:
-        return self.cfg["algorithm"]
+        return self.cfg.get("label") or self.cfg["algorithm"]
 
     def col(self, name: str) -> np.ndarray:
         return np.array([float(r[name]) for r in self.rows], dtype=float)
@@ -79,7 +79,7 @@ def load_runs(path: str | Path, audit: bool = True) -> list[RunData]:
     labels = {r.cfg["task"] for r in runs}
     if len(labels) > 1:  # several tasks: name each series by task too
         for r in runs:
-            r.cfg = {**r.cfg, "algorithm": f"{r.cfg['task']}/{r.cfg['algorithm']}"}
+            r.cfg = {**r.cfg, "label": f"{r.cfg['task']}/{r.label}"}
     return runs
 
 
@@ -434,11 +434,14 @@ def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "audit")
 
 
-def plot_all(path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Every figure for the runs at or under ``path`` into ``out_dir`` (path/figures)."""
+def plot_all(
+    path: str | Path, out_dir: str | Path | None = None, anchors: dict | None = None
+) -> list[Path]:
+    """Every figure for the runs at or under ``path`` into ``out_dir`` (path/figures);
+    ``anchors`` are published curves for the paper-style figure."""
     runs = load_runs(path)
     out_dir = Path(path) / "figures" if out_dir is None else Path(out_dir)
-    figures = [plot_curves(runs, out_dir), plot_paper_style(runs, out_dir)]
+    figures = [plot_curves(runs, out_dir), plot_paper_style(runs, out_dir, anchors)]
     if any(r.constants for r in runs):
         figures += [
             plot_bounds(runs, out_dir),

@@ -140,6 +140,16 @@ def save_played(algo, episode: int, out: Path) -> None:
     _atomic_save(record, folder / f"episode_{episode:04d}.pt")
 
 
+def progress_line(row: dict, episodes: int, width: int = 20) -> str:
+    """One line of the progress bar: [####------] t/T  R_T  V_T  beta_t  seconds."""
+    t = row["episode"]
+    done = round(width * t / episodes)
+    return (
+        f"[{'#' * done}{'-' * (width - done)}] {t}/{episodes}  R_T={row['R_T']:.3f}  "
+        f"V_T={row['V_T']:.3f}  beta={row['beta']:.3f}  ({row['seconds']:.1f} s)"
+    )
+
+
 def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = False) -> dict:
     """Run (or resume) the experiment of ``cfg`` into the folder ``out``."""
     out = Path(out)
@@ -175,11 +185,7 @@ def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = 
         row = ledger.append(row)
         _atomic_save({"episode": t + 1, "algorithm": algo}, ckpt_path)
         if progress:
-            print(
-                f"episode {t + 1}/{cfg.episodes}  R_T={row['R_T']:.3f}  V_T={row['V_T']:.3f}  "
-                f"beta={row['beta']:.3f}  ({row['seconds']:.1f} s)",
-                flush=True,
-            )
+            print(progress_line(row, cfg.episodes), flush=True)
     rows = Ledger.read(out / "episodes.csv")
     summary = {
         "episodes": len(rows),

@@ -10,8 +10,15 @@ lams = [50.0]                     # optional: the base's lam
 workers = 2                       # local processes, one torch thread each
 ```
 
-Each cell runs into ``out/<task>_<algorithm>_lam<lam>_s<seed>``; a cell whose
-``summary.json`` already reports all its episodes is skipped, an unfinished one resumes.
+Optional keys: ``variants`` (a table of named config overrides, e.g.
+``[variants.theory] beta = {schedule = "rkhs"}``; each is crossed with the grid and
+labels its runs in the figures), ``figures`` (the figures' folder, relative to the
+working directory; ``out/figures`` by default) and ``anchors`` (published curves for the
+paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``).
+
+Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
+audited there (exact models); a cell whose ``summary.json`` already reports all its
+episodes is skipped, an unfinished one resumes.
 ``backend="submitit"`` sends the same cells as a Slurm array (or, with ``cluster="local"``,
 runs them through submitit's local executor).
 """
@@ -32,7 +39,18 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-SWEEP_KEYS = ("base", "out", "seeds", "algorithms", "tasks", "lams", "workers")
+SWEEP_KEYS = (
+    "base",
+    "out",
+    "seeds",
+    "algorithms",
+    "tasks",
+    "lams",
+    "workers",
+    "variants",
+    "figures",
+    "anchors",
+)
 
 
 @dataclass(frozen=True)
@@ -63,15 +81,43 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
     cfg = load_config(base)
     tasks = data.get("tasks", [cfg.task])
     lams = data.get("lams", [cfg.lam])
+    variants = data.get("variants", {"": {}})
+    if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
+        raise ValueError("sweep key `variants` must be a table of tables of config overrides")
     cells = []
-    for task, algorithm, lam, seed in itertools.product(
-        tasks, data["algorithms"], lams, data["seeds"]
+    for task, algorithm, lam, (variant, extra), seed in itertools.product(
+        tasks, data["algorithms"], lams, variants.items(), data["seeds"]
     ):
         overrides = {"task": task, "algorithm": algorithm, "lam": float(lam), "seed": int(seed)}
+        if variant:
+            overrides.update(extra, label=f"{algorithm}, {variant}")
         load_config(base, **overrides)  # validate every cell before running any
-        name = f"{task}_{algorithm}_lam{float(lam):g}_s{seed}"
+        name = f"{task}_{algorithm}_lam{float(lam):g}{'_' + variant if variant else ''}_s{seed}"
         cells.append(Cell(base, overrides, str(Path(data["out"]) / name)))
     return cells, data
+
+
+def anchors_of(path: str | Path) -> dict:
+    """The sweep's ``anchors``: published per-episode curves to draw beside the runs,
+    {label: (transitions, reward, cost)}. Each entry names a CSV (relative to the sweep
+    file) with columns episode, Reward, Cost, and ``steps``: transitions per episode, or
+    "reward" when an episode's reward counts its steps (CartPole)."""
+    import csv
+
+    import numpy as np
+
+    path = Path(path)
+    with open(path, "rb") as fh:
+        entries = tomllib.load(fh).get("anchors", [])
+    out = {}
+    for entry in entries:
+        with open(path.parent / entry["file"], newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        reward = np.array([float(r["Reward"]) for r in rows])
+        cost = np.array([float(r["Cost"]) for r in rows])
+        steps = reward if entry["steps"] == "reward" else np.full(len(rows), float(entry["steps"]))
+        out[entry["label"]] = (np.cumsum(steps), reward, cost)
+    return out
 
 
 def finished(cell: Cell) -> bool:
@@ -87,9 +133,14 @@ def run_cell(cell: Cell) -> dict:
     """Run one cell (pure in its inputs: the config file, the overrides, the folder)."""
     from gp_rhc.runner import run
 
+    from gp_rhc.audit import audit_run
+
     cfg = load_config(cell.base, **cell.overrides)
     resume = (Path(cell.out) / "config.json").exists()
-    return run(cfg, cell.out, resume=resume)
+    summary = run(cfg, cell.out, resume=resume)
+    if cfg.model.kind == "exact":  # audit in the worker: the figures need its constants
+        audit_run(cell.out)
+    return summary
 
 
 def _one_thread() -> None:

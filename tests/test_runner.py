@@ -129,3 +129,12 @@ def test_primal_dual_multiplier_follows_the_observed_violation():
     assert algo.nu == pytest.approx(expected) and algo.nu > 0
     res = algo.plan(generator(0, 1))
     assert res["line9_iters"] == cfg.planner.iters
+
+
+def test_progress_line_draws_the_bar():
+    from gp_rhc.runner import progress_line
+
+    row = {"episode": 3, "R_T": 1.5, "V_T": 0.25, "beta": 2.0, "seconds": 1.23}
+    assert progress_line(row, 6, width=10) == (
+        "[#####-----] 3/6  R_T=1.500  V_T=0.250  beta=2.000  (1.2 s)"
+    )

@@ -81,3 +81,47 @@ def test_plot_command_draws_a_sweep_folder_and_saves_its_data(tmp_path, capsys):
     empty.mkdir()
     assert main(["plot", str(empty)]) == 2
     assert "gp-rhc plot: no run folder" in capsys.readouterr().err
+
+
+def test_variants_merge_into_the_base_and_label_their_runs(tmp_path):
+    path = sweep_file(tmp_path)
+    path.write_text(
+        path.read_text()
+        + '[variants.theory]\nbeta = {schedule = "rkhs", B = 0.3}\n'
+        + "[variants.kappa]\nlam_kappa = 0.25\n"
+    )
+    cells, _ = load_sweep(path)
+    assert len(cells) == 2 * 2 * 2
+    theory = [c for c in cells if c.name.endswith("theory_s0")]
+    assert theory and all(c.overrides["label"].endswith(", theory") for c in theory)
+    from gp_rhc.config import load_config
+
+    cfg = load_config(theory[0].base, **theory[0].overrides)
+    assert (cfg.beta.schedule, cfg.beta.B, cfg.beta.value) == ("rkhs", 0.3, 1.0)  # merged
+    kappa = next(c for c in cells if c.name.endswith("kappa_s1"))
+    from gp_rhc.algorithms import make_algorithm
+    from gp_rhc.envs import make
+
+    cfg = load_config(kappa.base, **kappa.overrides)
+    algo = make_algorithm(make(cfg.task, **cfg.task_options), cfg, 2.0)
+    expected = 0.0 if cfg.algorithm == "rh_ucrl" else cfg.episodes**0.25
+    assert algo.lam == pytest.approx(expected)
+    path.write_text(path.read_text() + "[variants.bad]\nlam_kappa = 0.7\n")
+    with pytest.raises(ValueError, match=r"`lam_kappa` must be in \(0, 1/2\)"):
+        load_sweep(path)
+
+
+def test_anchors_are_read_with_their_transitions(tmp_path):
+    from gp_rhc.sweep import anchors_of
+
+    (tmp_path / "a.csv").write_text("episode,Reward,Cost\n0,10,1\n1,30,2\n")
+    path = sweep_file(tmp_path)
+    path.write_text(
+        path.read_text()
+        + '[[anchors]]\nfile = "a.csv"\nlabel = "steps"\nsteps = 200\n'
+        + '[[anchors]]\nfile = "a.csv"\nlabel = "by reward"\nsteps = "reward"\n'
+    )
+    anchors = anchors_of(path)
+    assert list(anchors["steps"][0]) == [200, 400]
+    assert list(anchors["by reward"][0]) == [10, 40]
+    assert list(anchors["by reward"][2]) == [1, 2]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import torch
 
+from gp_rhc.bounds import lam_schedule
 from gp_rhc.confidence import make_schedule
 from gp_rhc.config import ALGORITHMS, RunConfig
 from gp_rhc.envs import Task, Trajectory
@@ -75,7 +76,8 @@ class RHCUCRL:
         if algorithm not in ALGORITHMS:
             raise ValueError(f"`algorithm` must be one of {ALGORITHMS}, got {algorithm!r}")
         self.task, self.cfg, self.b, self.algorithm = task, cfg, b, algorithm
-        self.lam = 0.0 if algorithm == "rh_ucrl" else cfg.lam
+        lam = cfg.lam if cfg.lam_kappa is None else lam_schedule(cfg.episodes, cfg.lam_kappa)
+        self.lam = 0.0 if algorithm == "rh_ucrl" else lam
         self.nu = 0.0  # the primal-dual multiplier
         self.model = build_model(task, cfg)
         self.schedule = build_schedule(task, cfg)
