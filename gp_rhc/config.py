@@ -11,7 +11,7 @@ b = 30.0                   # optional: the task's default threshold otherwise
 [task_options]             # overrides passed to gp_rhc.envs.make
 horizon = 20
 
-[model]                    # kind = exact | sparse, hyper = fixed | fitted
+[model]                    # kind = exact | sparse | ensemble, hyper = fixed | fitted
 [beta]                     # schedule = rkhs | igp_ucb | constant | recalibrated
 [planner]                  # gradient-play budget of lines 9 and 10
 [ledger]                   # ground-truth evaluation budget
@@ -43,6 +43,9 @@ class ModelConfig:
     lengthscale: float = 1.0
     outputscale: float = 0.25
     noise: float = 1e-4
+    members: int = 5  # ensemble: networks, hidden width, Adam steps per episode
+    hidden: int = 32
+    epochs: int = 300
 
 
 @dataclass(frozen=True)
@@ -112,7 +115,7 @@ class RunConfig:
                 f"config key `lam_kappa` must be in (0, 1/2) (lam = T^kappa), got {self.lam_kappa}"
             )
         choices = {
-            ("model", "kind"): ("exact", "sparse"),
+            ("model", "kind"): ("exact", "sparse", "ensemble"),
             ("model", "hyper"): ("fixed", "fitted"),
             ("beta", "schedule"): ("rkhs", "igp_ucb", "constant", "recalibrated"),
             ("planner", "eta_mode"): ("separate", "joint"),

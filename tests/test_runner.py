@@ -138,3 +138,18 @@ def test_progress_line_draws_the_bar():
     assert progress_line(row, 6, width=10) == (
         "[#####-----] 3/6  R_T=1.500  V_T=0.250  beta=2.000  (1.2 s)"
     )
+
+
+def test_ensemble_and_recalibrated_beta_run_through_the_loop(tmp_path):
+    cfg = load_config(
+        TINY,
+        model={"kind": "ensemble", "members": 3, "epochs": 20},
+        beta={"schedule": "recalibrated", "target": 0.9},
+    )
+    run(cfg, tmp_path)
+    r = rows(tmp_path)
+    assert len(r) == cfg.episodes
+    assert all(math.isnan(float(x["info_gain"])) for x in r)  # no kernel: unknown
+    betas = [float(x["beta"]) for x in r]
+    assert betas[0] == 1.0 and betas[1] != 1.0  # refitted on each episode's held-out data
+    assert all(0.0 <= float(x["coverage"]) <= 1.0 for x in r)

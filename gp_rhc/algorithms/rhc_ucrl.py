@@ -19,11 +19,11 @@ from __future__ import annotations
 import torch
 
 from gp_rhc.bounds import lam_schedule
-from gp_rhc.confidence import make_schedule
+from gp_rhc.confidence import RecalibratedBeta, make_schedule
 from gp_rhc.config import ALGORITHMS, RunConfig
 from gp_rhc.envs import Task, Trajectory
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
-from gp_rhc.models import ExactGPModel, SparseGPModel
+from gp_rhc.models import EnsembleModel, ExactGPModel, SparseGPModel
 from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
 from gp_rhc.solvers import solve_line9, solve_line10
 
@@ -31,9 +31,14 @@ INIT_SCALE = 0.1
 
 
 def build_model(task: Task, cfg: RunConfig):
-    """The GP of the config's [model] section over z = (s, a, abar) -> s' - s."""
+    """The model of the config's [model] section over z = (s, a, abar) -> s' - s: an
+    exact or sparse GP, or a probabilistic network ensemble."""
     m = cfg.model
     d = task.state_dim + task.action_dim + task.adversary_dim
+    if m.kind == "ensemble":
+        return EnsembleModel(
+            d, task.state_dim, members=m.members, hidden=m.hidden, epochs=m.epochs, seed=cfg.seed
+        )
     exact = m.kind == "exact"
     # a task's known prior mean (the RKHS world's -mean_decay s) is part of the model
     mean = {"mean": getattr(task, "mean_function", None)} if exact else {}
@@ -98,10 +103,11 @@ class RHCUCRL:
     def observe(self, traj: Trajectory) -> None:
         """Line 8: add the episode's transitions to the model (and, for the primal-dual
         baseline, the dual step on the observed utility)."""
-        d = self.model.input_dim
-        self.model.add_data(
-            traj.inputs.reshape(-1, d), traj.targets.reshape(-1, self.task.state_dim)
-        )
+        Z = traj.inputs.reshape(-1, self.model.input_dim)
+        Y = traj.targets.reshape(-1, self.task.state_dim)
+        if isinstance(self.schedule, RecalibratedBeta):  # held out: not yet in the model
+            self.schedule.fit(self.model, Z, Y)
+        self.model.add_data(Z, Y)
         if self.algorithm == "primal_dual":
             J_u = float(traj.J_u.mean())
             self.nu = max(0.0, self.nu + self.cfg.planner.dual_lr * (self.b - J_u))
