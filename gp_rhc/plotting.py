@@ -368,34 +368,35 @@ def _threshold(run: RunData) -> float:
 
 
 def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:
-    """Figure 5: reward and cost per episode against true transitions, with the budget,
-    as the paper's figures; ``anchors`` {label: (transitions, reward, cost)} are drawn too
-    (the paper's published curves). The published code's logged reward and cost are used
-    where a task has them."""
-    fig, ax = _subplots(2, "Reward and cost per episode against true transitions")
+    """Figure 5: reward and cost per step against true transitions, with the budget, as
+    the paper's figures draw them; ``anchors`` {label: (transitions, reward per step, cost
+    per step)} are the paper's published curves, drawn beside. Per step, so that episodes
+    of different lengths compare; the published code's logged reward and cost are used
+    where a task has them (Pendulum), else r and 1 - u."""
+    fig, ax = _subplots(2, "Reward and cost per step against true transitions")
     table: list[dict] = []
     H = None
     logged = all(np.isfinite(r.col("logged_reward")).all() for r in runs)
     for label, group in _groups(runs).items():
-        H = group[0].constants["H"] if group[0].constants else _horizon(group[0].cfg)
+        H = _horizon(group[0].cfg)
         if logged:
-            reward = [r.col("logged_reward") for r in group]
-            cost = [r.col("logged_cost") for r in group]
+            reward = [r.col("logged_reward") / H for r in group]
+            cost = [r.col("logged_cost") / H for r in group]
         else:
-            reward = [r.col("J_r") for r in group]
-            cost = [H - r.col("J_u") for r in group]
+            reward = [r.col("J_r") / H for r in group]
+            cost = [1.0 - r.col("J_u") / H for r in group]
         t, m, w = mean_band(reward)
-        _band(ax[0], table, label, "reward", t, m, w, x=t * H)
+        _band(ax[0], table, label, "reward", t, m, w, "-o", x=t * H)
         t, m, w = mean_band(cost)
-        _band(ax[1], table, label, "cost", t, m, w, x=t * H)
+        _band(ax[1], table, label, "cost", t, m, w, "-o", x=t * H)
     for label, (x, reward, cost) in (anchors or {}).items():
-        ax[0].plot(x, reward, lw=0.8, alpha=0.7, label=f"{label} (published)")
-        ax[1].plot(x, cost, lw=0.8, alpha=0.7, label=f"{label} (published)")
-    budget = H - _threshold(runs[0])
-    ax[1].axhline(budget, color="k", lw=1, ls=":", label=f"budget H - b = {budget:g}")
-    unit = "logged by the paper's code" if logged else "sum of r"
-    ax[0].set(xlabel="true transitions", ylabel=f"reward per episode ({unit})", title="reward")
-    ax[1].set(xlabel="true transitions", ylabel="cost per episode (steps unsafe)", title="cost")
+        ax[0].plot(x, reward, lw=0.6, alpha=0.6, label=f"{label} (published)")
+        ax[1].plot(x, cost, lw=0.6, alpha=0.6, label=f"{label} (published)")
+    budget = 1.0 - _threshold(runs[0]) / H
+    ax[1].axhline(budget, color="k", lw=1, ls=":", label=f"budget (H - b) / H = {budget:.2g}")
+    unit = "logged by the paper's code" if logged else "r"
+    ax[0].set(xlabel="true transitions", ylabel=f"reward per step ({unit})", title="reward")
+    ax[1].set(xlabel="true transitions", ylabel="cost per step (fraction unsafe)", title="cost")
     if anchors:
         for a in ax:
             a.set_xscale("log")
@@ -434,6 +435,45 @@ def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "audit")
 
 
+def plot_trajectory(run: RunData, out_dir: Path, particles: int = 8) -> Path:
+    """Figure 7: the run's last policy against the worst-case adversary for the utility
+    (a best response on the true f), every state coordinate and u per step."""
+    import torch
+
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import CommonNoise, rollout_path, true_step
+    from gp_rhc.runner import generator
+    from gp_rhc.solvers import best_response
+
+    task = make(run.cfg["task"], **run.cfg["task_options"])
+    algo = torch.load(run.folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    gen = generator(run.cfg["seed"], 3 * 10**6)
+    noise = CommonNoise.draw(task, particles, gen)
+    _, worst = best_response(task, algo.policy, algo.adversary, "J_u", noise, generator=gen)
+    with torch.no_grad():
+        path = rollout_path(task, algo.policy, worst, true_step(task, noise), noise)
+    names = getattr(task, "state_names", None) or [f"s[{i}]" for i in range(task.state_dim)]
+    fig, ax = _subplots(
+        task.state_dim + 1,
+        f"{run.label} (seed {run.cfg['seed']}): last policy against the worst-case adversary",
+    )
+    table: list[dict] = []
+    h = np.arange(task.horizon + 1)
+    series = [(names[i], path.states[..., i].numpy()) for i in range(task.state_dim)]
+    series.append(("utility u", path.utilities.numpy()))
+    for a, (name, values) in zip(ax, series, strict=True):
+        x = h[: values.shape[-1]]
+        for k in range(values.shape[0]):
+            a.plot(x, values[k], lw=0.8, alpha=0.6)
+        a.set(xlabel="step h", ylabel=name, title=name)
+        table += [
+            {"series": name, "particle": k, "x": int(i), "mean": float(v)}
+            for k in range(values.shape[0])
+            for i, v in zip(x, values[k], strict=True)
+        ]
+    return _save(fig, table, out_dir, "trajectory")
+
+
 def plot_all(
     path: str | Path, out_dir: str | Path | None = None, anchors: dict | None = None
 ) -> list[Path]:
@@ -449,6 +489,10 @@ def plot_all(
             plot_information(runs, out_dir),
             plot_audit(runs, out_dir),
         ]
+    if any(r.cfg["task"] == "lane_merge" for r in runs):  # the motivating example's merge
+        figures.append(
+            plot_trajectory(next(r for r in runs if r.cfg["task"] == "lane_merge"), out_dir)
+        )
     return figures
 
 

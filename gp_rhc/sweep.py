@@ -99,9 +99,10 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
 
 def anchors_of(path: str | Path) -> dict:
     """The sweep's ``anchors``: published per-episode curves to draw beside the runs,
-    {label: (transitions, reward, cost)}. Each entry names a CSV (relative to the sweep
-    file) with columns episode, Reward, Cost, and ``steps``: transitions per episode, or
-    "reward" when an episode's reward counts its steps (CartPole)."""
+    {label: (cumulative transitions, reward per step, cost per step)}. Each entry names a
+    CSV (relative to the sweep file) with columns episode, Reward, Cost, and ``steps``:
+    transitions per episode, or "reward" when an episode's reward counts its steps
+    (CartPole: its reward per step is then 1 by construction)."""
     import csv
 
     import numpy as np
@@ -116,7 +117,7 @@ def anchors_of(path: str | Path) -> dict:
         reward = np.array([float(r["Reward"]) for r in rows])
         cost = np.array([float(r["Cost"]) for r in rows])
         steps = reward if entry["steps"] == "reward" else np.full(len(rows), float(entry["steps"]))
-        out[entry["label"]] = (np.cumsum(steps), reward, cost)
+        out[entry["label"]] = (np.cumsum(steps), reward / steps, cost / steps)
     return out
 
 
@@ -131,9 +132,8 @@ def finished(cell: Cell) -> bool:
 
 def run_cell(cell: Cell) -> dict:
     """Run one cell (pure in its inputs: the config file, the overrides, the folder)."""
-    from gp_rhc.runner import run
-
     from gp_rhc.audit import audit_run
+    from gp_rhc.runner import run
 
     cfg = load_config(cell.base, **cell.overrides)
     resume = (Path(cell.out) / "config.json").exists()

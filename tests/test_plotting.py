@@ -53,3 +53,28 @@ def test_mean_band_and_loglog_slope():
     slope, lo, hi = fit_loglog_slope([3 * T**0.5, 2 * T**0.5 * (1 + 0.01 * np.sin(T))])
     assert slope == pytest.approx(0.5, abs=0.01) and lo <= slope <= hi
     assert math.isnan(fit_loglog_slope([np.zeros(5)])[0])
+
+
+def test_trajectory_figure_of_a_lane_merge(tmp_path):
+    from gp_rhc.plotting import load_runs, plot_trajectory
+
+    tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
+    cfg = load_config(
+        tiny,
+        task="lane_merge",
+        task_options={"horizon": 6, "b": 4.0},
+        episodes=1,
+        ledger={"oracle": False},
+    )
+    run(cfg, tmp_path / "run")
+    png = plot_trajectory(load_runs(tmp_path / "run", audit=False)[0], tmp_path / "fig")
+    with open(png.with_suffix(".csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["series"] for r in rows} == {
+        "ego position p_e [m]",
+        "ego speed v_e [m/s]",
+        "other position p_o [m]",
+        "other speed v_o [m/s]",
+        "utility u",
+    }
+    assert len([r for r in rows if r["series"] == "utility u"]) == 8 * 6  # particles x H

@@ -124,4 +124,5 @@ def test_anchors_are_read_with_their_transitions(tmp_path):
     anchors = anchors_of(path)
     assert list(anchors["steps"][0]) == [200, 400]
     assert list(anchors["by reward"][0]) == [10, 40]
-    assert list(anchors["by reward"][2]) == [1, 2]
+    assert list(anchors["steps"][1]) == [10 / 200, 30 / 200]  # per step
+    assert list(anchors["by reward"][2]) == [1 / 10, 2 / 30]

@@ -29,6 +29,12 @@ class LaneMergeTask(Task):
     """Ego merging in front of an adversarial driver; utility from the headway."""
 
     name = "lane_merge"
+    state_names = (
+        "ego position p_e [m]",
+        "ego speed v_e [m/s]",
+        "other position p_o [m]",
+        "other speed v_o [m/s]",
+    )
 
     def __init__(
         self,
