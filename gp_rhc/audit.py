@@ -410,11 +410,15 @@ def summarize(rows: list[dict]) -> list[dict]:
                 episodes=len(mine),
                 worst_ratio=10.0 ** worst["log10_ratio"] if worst["log10_ratio"] > -300 else 0.0,
                 worst_episode=worst["episode"],
-                holds="yes" if not failed else f"NO ({len(failed)} episodes: {failed[:5]})",
+                holds="yes" if not failed else f"NO ({len(failed)} episodes: {_first(failed)})",
                 note=worst["note"][:80],
             )
         )
     return table
+
+
+def _first(episodes: list, k: int = 5) -> str:
+    return ", ".join(map(str, episodes[:k])) + (", ..." if len(episodes) > k else "")
 
 
 def format_table(table: list[dict]) -> str:

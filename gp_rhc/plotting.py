@@ -239,13 +239,13 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
         a.set_xlabel("episode T")
         a.set_ylabel(ylabel)
         a.legend(fontsize=6)
-    from matplotlib.ticker import ScalarFormatter
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     for a in ax[:2]:
         a.set_xscale("log")
         a.set_yscale("log")
         a.xaxis.set_major_formatter(ScalarFormatter())
-        a.xaxis.set_minor_formatter(ScalarFormatter())
+        a.xaxis.set_minor_formatter(NullFormatter())
     return _save(fig, table, out_dir, "bounds")
 
 

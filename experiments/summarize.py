@@ -1,0 +1,81 @@
+"""Tables of an experiment's measured results, computed from its results folder.
+
+    python experiments/summarize.py results/theory_rkhs > experiments/theory_rkhs/RESULTS.md
+
+One row per series (algorithm or variant): seeds, R_T and V_T at the last episode (mean
+and 95% interval over seeds), the fitted log-log slope of R_T, the last three episodes'
+robust reward and robust violation, the mean coverage of the new transitions, the
+oracle's robust reward, the wall time of a run, and for each lemma the share of the
+audited episodes in which it held. Every number is read from the runs' files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from gp_rhc.audit import LEMMAS
+from gp_rhc.plotting import _groups, fit_loglog_slope, load_runs, mean_band
+
+
+def _ci(values: list[float]) -> str:
+    v = np.array([x for x in values if math.isfinite(x)])
+    if v.size == 0:
+        return "unknown"
+    if v.size == 1:
+        return f"{v[0]:.3g}"
+    w = 1.96 * v.std(ddof=1) / math.sqrt(v.size)
+    return f"{v.mean():.3g} ± {w:.2g}"
+
+
+def lemma_shares(group) -> dict:
+    """{lemma: "held/checked"} over the counted episodes of the group's audits."""
+    held, checked = defaultdict(int), defaultdict(int)
+    for run in group:
+        for row in run.audit_file("lemmas.csv"):
+            ratio = float(row["log10_ratio"])
+            if row["counted"] == "True" and not math.isnan(ratio):
+                checked[row["lemma"]] += 1
+                held[row["lemma"]] += ratio <= 1e-9
+    return {k: f"{held[k]}/{checked[k]}" if checked[k] else "unknown" for k in LEMMAS}
+
+
+def summarize(path: str | Path) -> str:
+    runs = load_runs(path, audit=False)
+    lines = [
+        "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
+        "| robust violation (last 3) | coverage | oracle robust J_r | seconds a run |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    audits = []
+    for label, group in _groups(runs).items():
+        slope, lo, hi = fit_loglog_slope([r.col("R_T") for r in group])
+        oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
+        lines.append(
+            f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
+            f"| {_ci([r.col('V_T')[-1] for r in group])} "
+            f"| {slope:.2f} [{lo:.2f}, {hi:.2f}] "
+            f"| {_ci([r.col('robust_J_r')[-3:].mean() for r in group])} "
+            f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
+            f"| {_ci([np.nanmean(r.col('coverage')) for r in group])} "
+            f"| {_ci([o['oracle_robust_reward'] or math.nan for o in oracle])} "
+            f"| {_ci([r.col('seconds').sum() for r in group])} |"
+        )
+        audits.append((label, lemma_shares(group)))
+    lines += ["", "Lemma audits: episodes in which each lemma held / episodes checked.", ""]
+    lines.append("| series | " + " | ".join(LEMMAS) + " |")
+    lines.append("|---|" + "---|" * len(LEMMAS))
+    for label, shares in audits:
+        lines.append(f"| {label} | " + " | ".join(shares[k] for k in LEMMAS) + " |")
+    t, m, _ = mean_band([r.col("R_T") for r in runs])
+    lines += ["", f"({len(runs)} runs, {len(t)} episodes; read from `{path}`.)"]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(summarize(sys.argv[1]), end="")
