@@ -1,5 +1,6 @@
 """The documentation builds strictly, and its code example is a working task."""
 
+import os
 import re
 import shutil
 import subprocess
@@ -21,6 +22,7 @@ def test_docs_build_strictly(tmp_path):
         cwd=ROOT,
         capture_output=True,
         text=True,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "api" / "index.html").exists()
