@@ -412,11 +412,14 @@ def _horizon(cfg: dict) -> int:
 
 
 def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
-    """Figure 6: log10(LHS / RHS) per episode for each lemma, worst over the runs."""
-    from gp_rhc.audit import LEMMAS
+    """Figure 6: log10(LHS / RHS) per episode for each lemma, worst over the runs; the
+    lemmas with a C^H beta^H factor (tens of orders of magnitude of slack) on their own
+    panel."""
+    from gp_rhc.audit import ALGORITHM_LEMMAS, LEMMAS
 
-    fig, ax = _subplots(1, "Lemma audits: log10 LHS/RHS per episode (above 0: violated)")
+    fig, ax = _subplots(2, "Lemma audits: log10 LHS/RHS per episode (above 0: violated)")
     table: list[dict] = []
+    far = ("robust_viol_bound", "opt_pes_rew_util")
     for lemma in LEMMAS:
         worst: dict = {}
         for r in runs:
@@ -427,11 +430,14 @@ def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
                     worst[e] = max(worst.get(e, -math.inf), v)
         if worst:
             e = sorted(worst)
-            ax[0].plot(e, [worst[i] for i in e], "-o", ms=3, label=lemma)
+            style = "--o" if lemma in ALGORITHM_LEMMAS else "-o"
+            ax[int(lemma in far)].plot(e, [worst[i] for i in e], style, ms=3, label=lemma)
             table += [{"series": lemma, "x": i, "mean": worst[i]} for i in e]
-    ax[0].axhline(0.0, color="k", lw=1, ls=":", label="LHS = RHS")
-    ax[0].set(xlabel="episode t", ylabel="log10(LHS / RHS), worst over runs")
-    ax[0].legend(fontsize=7)
+    titles = ("Lipschitz, state, calibration, opt_viol", "per-episode bounds")
+    for a, title in zip(ax, titles, strict=True):
+        a.axhline(0.0, color="k", lw=1, ls=":", label="LHS = RHS")
+        a.set(xlabel="episode t", ylabel="log10(LHS / RHS), worst over runs", title=title)
+        a.legend(fontsize=7)
     return _save(fig, table, out_dir, "audit")
 
 
