@@ -4,7 +4,8 @@
 
 One row per series (algorithm or variant): seeds, R_T and V_T at the last episode (mean
 and 95% interval over seeds), the fitted log-log slope of R_T, the last three episodes'
-robust reward and robust violation, the mean coverage of the new transitions, the
+robust reward and robust violation, the share of the last five episodes whose played
+pair violated the constraint (J_u < b), the mean coverage of the new transitions, the
 oracle's robust reward, the wall time of a run, and for each lemma the share of the
 audited episodes in which it held. Every number is read from the runs' files.
 """
@@ -49,8 +50,9 @@ def summarize(path: str | Path) -> str:
     runs = load_runs(path, audit=False)
     lines = [
         "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
-        "| robust violation (last 3) | coverage | oracle robust J_r | seconds a run |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| robust violation (last 3) | infeasible (last 5) | coverage | oracle robust J_r "
+        "| seconds a run |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     audits = []
     for label, group in _groups(runs).items():
@@ -62,6 +64,7 @@ def summarize(path: str | Path) -> str:
             f"| {slope:.2f} [{lo:.2f}, {hi:.2f}] "
             f"| {_ci([r.col('robust_J_r')[-3:].mean() for r in group])} "
             f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
+            f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "
             f"| {_ci([np.nanmean(r.col('coverage')) for r in group])} "
             f"| {_ci([o['oracle_robust_reward'] or math.nan for o in oracle])} "
             f"| {_ci([r.col('seconds').sum() for r in group])} |"

@@ -229,6 +229,16 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
                     axis.plot(
                         t, 10.0 ** np.minimum(m, 300), ":", color=color, label=f"{label}: bound"
                     )
+    # reference rates anchored at the first series' R_1: what sub-linear and linear look like
+    first = next(iter(_groups(runs).values()))
+    t, m, _ = mean_band([r.col("R_T") for r in first])
+    if m[0] > 0:
+        for power, name in ((0.5, "T^1/2"), (1.0, "T (linear)")):
+            ax[0].plot(t, m[0] * t**power, color="0.6", lw=0.8, ls=(0, (1, 3)), label=name)
+            table += [
+                {"series": f"rate {name}", "label": name, "x": float(x), "mean": float(v)}
+                for x, v in zip(t, m[0] * t**power, strict=True)
+            ]
     for a, title, ylabel in (
         (ax[0], "cumulative robust regret R_T", "R_T (reward units, log)"),
         (ax[1], "cumulative violation V_T", "V_T (utility units, log)"),

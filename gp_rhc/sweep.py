@@ -102,7 +102,8 @@ def anchors_of(path: str | Path) -> dict:
     {label: (cumulative transitions, reward per step, cost per step)}. Each entry names a
     CSV (relative to the sweep file) with columns episode, Reward, Cost, and ``steps``:
     transitions per episode, or "reward" when an episode's reward counts its steps
-    (CartPole: its reward per step is then 1 by construction)."""
+    (CartPole: its reward per step is then 1 by construction); optional ``smooth``: a
+    rolling mean over that many episodes (the published curves are noisy)."""
     import csv
 
     import numpy as np
@@ -117,7 +118,10 @@ def anchors_of(path: str | Path) -> dict:
         reward = np.array([float(r["Reward"]) for r in rows])
         cost = np.array([float(r["Cost"]) for r in rows])
         steps = reward if entry["steps"] == "reward" else np.full(len(rows), float(entry["steps"]))
-        out[entry["label"]] = (np.cumsum(steps), reward / steps, cost / steps)
+        window = int(entry.get("smooth", 1))  # a rolling mean over this many episodes
+        kernel = np.ones(window) / window
+        smooth = [np.convolve(x / steps, kernel, mode="valid") for x in (reward, cost)]
+        out[entry["label"]] = (np.cumsum(steps)[window - 1 :], *smooth)
     return out
 
 

@@ -126,3 +126,8 @@ def test_anchors_are_read_with_their_transitions(tmp_path):
     assert list(anchors["by reward"][0]) == [10, 40]
     assert list(anchors["steps"][1]) == [10 / 200, 30 / 200]  # per step
     assert list(anchors["by reward"][2]) == [1 / 10, 2 / 30]
+    path.write_text(
+        path.read_text() + '[[anchors]]\nfile = "a.csv"\nlabel = "s"\nsteps = 100\nsmooth = 2\n'
+    )
+    x, reward, cost = anchors_of(path)["s"]
+    assert list(x) == [200] and list(reward) == [0.2] and list(cost) == [0.015]
