@@ -38,7 +38,7 @@ class CartPoleTask(Task):
         self,
         horizon: int = 100,
         noise_std: float = 0.005,
-        b: float = 90.0,
+        b: float | None = None,
         adversary_scale: float = 0.05,
     ) -> None:
         self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
@@ -52,7 +52,7 @@ class CartPoleTask(Task):
             s0=[0.0, 0.0, 0.0, 0.0],
             horizon=horizon,
             noise_std=noise_std,
-            b=b,
+            b=0.9 * horizon if b is None else b,
         )
         self.lipschitz = {
             "f": self.estimate_lipschitz("f"),

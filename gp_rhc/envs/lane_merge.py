@@ -40,7 +40,7 @@ class LaneMergeTask(Task):
         self,
         horizon: int = 50,
         noise_std: float = 0.01,
-        b: float = 40.0,
+        b: float | None = None,
         a_max: float = 3.0,
         v_max: float = 30.0,
         d_safe: float = 10.0,
@@ -64,7 +64,7 @@ class LaneMergeTask(Task):
             s0=s0,
             horizon=horizon,
             noise_std=noise_std,
-            b=b,
+            b=0.8 * horizon if b is None else b,
         )
         # Per car: (p, v, acc) -> (p + dt c, c) with c = clip(v + dt a_max acc), and
         # |c - c'| <= |dv + dt a_max dacc|, so ||df|| <= ||[[1, dt], [0, 1]]||_2 *

@@ -42,7 +42,7 @@ class LinearTask(Task):
         utility_width: float = 0.5,
         horizon: int = 30,
         noise_std: float = 0.01,
-        b: float = 24.0,
+        b: float | None = None,
         state_bound: float = 2.0,
     ) -> None:
         p = _shape("A", A)[0]
@@ -69,7 +69,7 @@ class LinearTask(Task):
             s0=as_vector("s0", s0, p),
             horizon=horizon,
             noise_std=noise_std,
-            b=b,
+            b=0.8 * horizon if b is None else b,
         )
         M = torch.cat([self.A, self.B, self.D], 1)
         self.lipschitz = {
@@ -109,7 +109,7 @@ class MisalignedTask(LinearTask):
         limit_temperature: float = 0.05,
         horizon: int = 20,
         noise_std: float = 0.01,
-        b: float = 16.0,
+        b: float | None = None,
         state_bound: float = 2.0,
     ) -> None:
         super().__init__(
@@ -120,7 +120,7 @@ class MisalignedTask(LinearTask):
             goal=(progress_at,),
             horizon=horizon,
             noise_std=noise_std,
-            b=b,
+            b=0.8 * horizon if b is None else b,
             state_bound=state_bound,
         )
         self.progress_at = float(progress_at)

@@ -36,7 +36,7 @@ class RKHSWorldTask(Task):
         mean_decay: float = 0.0,
         horizon: int = 10,
         noise_std: float = 0.01,
-        b: float = 5.0,
+        b: float | None = None,
         reward_width: float = 0.5,
         utility_width: float = 0.5,
     ) -> None:
@@ -61,7 +61,7 @@ class RKHSWorldTask(Task):
             s0=[0.0] * p,
             horizon=horizon,
             noise_std=noise_std,
-            b=b,
+            b=0.5 * horizon if b is None else b,
         )
         g = torch.Generator().manual_seed(self.seed)
         low, high = self.input_low, self.input_high

@@ -184,3 +184,10 @@ def test_rollout_is_differentiable_in_policy_parameters():
     traj = task.rollout(agent, constant([0.0], 1), n=2, generator=torch.Generator().manual_seed(0))
     traj.J_r.sum().backward()
     assert k.grad is not None and torch.isfinite(k.grad).all() and k.grad.abs() > 0
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_default_threshold_scales_with_the_horizon(name):
+    """A shorter horizon keeps the default b inside [0, H] (it is a fraction of H)."""
+    long, short = make(name), make(name, horizon=5)
+    assert 0 < short.b <= 5 and short.b / 5 == pytest.approx(long.b / long.horizon)
