@@ -14,7 +14,9 @@ Optional keys: ``variants`` (a table of named config overrides, e.g.
 ``[variants.theory] beta = {schedule = "rkhs"}``; each is crossed with the grid and
 labels its runs in the figures), ``figures`` (the figures' folder, relative to the
 working directory; ``out/figures`` by default) and ``anchors`` (published curves for the
-paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``).
+paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``) and
+``audit`` (a table of :class:`~gp_rhc.audit.AuditOptions` fields, e.g. ``audit =
+{particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
 audited there (exact models); a cell whose ``summary.json`` already reports all its
@@ -50,6 +52,7 @@ SWEEP_KEYS = (
     "variants",
     "figures",
     "anchors",
+    "audit",
 )
 
 
@@ -81,6 +84,13 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
     cfg = load_config(base)
     tasks = data.get("tasks", [cfg.task])
     lams = data.get("lams", [cfg.lam])
+    if "audit" in data:
+        from gp_rhc.audit import AuditOptions
+
+        try:
+            AuditOptions(**data["audit"])
+        except TypeError as err:
+            raise ValueError(f"sweep key `audit`: {err}") from None
     variants = data.get("variants", {"": {}})
     if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
         raise ValueError("sweep key `variants` must be a table of tables of config overrides")
@@ -126,24 +136,27 @@ def anchors_of(path: str | Path) -> dict:
 
 
 def finished(cell: Cell) -> bool:
-    """True when the cell's summary reports every episode of its config."""
+    """True when the cell's summary reports every episode of its config and, for an exact
+    GP, its audit has been written."""
     summary = Path(cell.out) / "summary.json"
     if not summary.exists():
         return False
-    episodes = load_config(cell.base, **cell.overrides).episodes
-    return json.loads(summary.read_text()).get("episodes") == episodes
+    cfg = load_config(cell.base, **cell.overrides)
+    audited = cfg.model.kind != "exact" or (Path(cell.out) / "audit" / "constants.json").exists()
+    return json.loads(summary.read_text()).get("episodes") == cfg.episodes and audited
 
 
-def run_cell(cell: Cell) -> dict:
-    """Run one cell (pure in its inputs: the config file, the overrides, the folder)."""
-    from gp_rhc.audit import audit_run
+def run_cell(cell: Cell, audit: dict | None = None) -> dict:
+    """Run one cell (pure in its inputs: the config file, the overrides, the folder) and
+    audit it; ``audit`` holds :class:`~gp_rhc.audit.AuditOptions` fields."""
+    from gp_rhc.audit import AuditOptions, audit_run
     from gp_rhc.runner import run
 
     cfg = load_config(cell.base, **cell.overrides)
     resume = (Path(cell.out) / "config.json").exists()
     summary = run(cfg, cell.out, resume=resume)
     if cfg.model.kind == "exact":  # audit in the worker: the figures need its constants
-        audit_run(cell.out)
+        audit_run(cell.out, AuditOptions(**(audit or {})))
     return summary
 
 
@@ -153,18 +166,21 @@ def _one_thread() -> None:
     torch.set_num_threads(1)
 
 
-def run_cell_job(cell: Cell) -> dict:
+def run_cell_job(cell: Cell, audit: dict | None = None) -> dict:
     """A cell in a worker process of its own: one torch thread."""
     _one_thread()
-    return run_cell(cell)
+    return run_cell(cell, audit)
 
 
 def run_sweep(
     path: str | Path, backend: str = "local", workers: int | None = None, cluster: str | None = None
 ) -> list[Cell]:
     """Run every unfinished cell of a sweep; returns all its cells."""
+    import functools
+
     cells, data = load_sweep(path)
     todo = [c for c in cells if not finished(c)]
+    job = functools.partial(run_cell, audit=data.get("audit"))
     print(
         f"sweep {path}: {len(cells)} cells, {len(cells) - len(todo)} finished, "
         f"{len(todo)} to run ({backend})",
@@ -174,10 +190,10 @@ def run_sweep(
         n = workers or int(data.get("workers", 1))
         if n <= 1 or len(todo) <= 1:
             for cell in todo:
-                run_cell(cell)
+                job(cell)
         else:
             with mp.get_context("spawn").Pool(min(n, len(todo)), _one_thread) as pool:
-                for summary in pool.imap_unordered(run_cell, todo):
+                for summary in pool.imap_unordered(job, todo):
                     print(
                         f"  done: {summary['task']} {summary['algorithm']}: "
                         f"R_T = {summary['R_T']:.4g}, V_T = {summary['V_T']:.4g}",
@@ -188,7 +204,7 @@ def run_sweep(
 
         folder = Path(data["out"]) / "submitit"
         executor = submitit.AutoExecutor(folder=folder, cluster=cluster)
-        jobs = executor.map_array(run_cell_job, todo)
+        jobs = executor.map_array(run_cell_job, todo, [data.get("audit")] * len(todo))
         for job in jobs:
             job.result()
     else:

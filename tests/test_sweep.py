@@ -131,3 +131,11 @@ def test_anchors_are_read_with_their_transitions(tmp_path):
     )
     x, reward, cost = anchors_of(path)["s"]
     assert list(x) == [200] and list(reward) == [0.2] and list(cost) == [0.015]
+
+
+def test_audit_options_of_a_sweep_are_checked(tmp_path):
+    path = sweep_file(tmp_path, audit="{particles = 4}")
+    assert load_sweep(path)[1]["audit"] == {"particles": 4}
+    path = sweep_file(tmp_path, audit="{bogus = 4}")
+    with pytest.raises(ValueError, match="sweep key `audit`"):
+        load_sweep(path)
