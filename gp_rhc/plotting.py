@@ -505,10 +505,12 @@ def plot_all(
             plot_information(runs, out_dir),
             plot_audit(runs, out_dir),
         ]
-    if any(r.cfg["task"] == "lane_merge" for r in runs):  # the motivating example's merge
-        figures.append(
-            plot_trajectory(next(r for r in runs if r.cfg["task"] == "lane_merge"), out_dir)
-        )
+    merges = sorted(
+        (r for r in runs if r.cfg["task"] == "lane_merge"),
+        key=lambda r: (r.cfg["algorithm"] != "rhc_ucrl", r.cfg["seed"]),
+    )
+    if merges:  # the motivating example: RHC-UCRL's merge, seed 0 if it ran
+        figures.append(plot_trajectory(merges[0], out_dir))
     return figures
 
 
