@@ -349,12 +349,12 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
     """Figure 4: reward and utility per episode (played and best-response adversary)."""
     fig, ax = _subplots(2, "Reward and utility per episode (mean, 95% band over seeds)")
     table: list[dict] = []
-    for label, group in _groups(runs).items():
+    for k, (label, group) in enumerate(_groups(runs).items()):
         for axis, key in ((0, "J_r"), (0, "robust_J_r"), (1, "J_u"), (1, "robust_J_u")):
             t, m, w = mean_band([r.col(key) for r in group])
             style = "--" if key.startswith("robust") else "-"
             name = label + (" (best-response adversary)" if style == "--" else "")
-            _band(ax[axis], table, name, key, t, m, w, style)
+            _band(ax[axis], table, name, key, t, m, w, style, color=f"C{k}")
     b = _threshold(runs[0])
     ax[1].axhline(b, color="k", lw=1, ls=":", label=f"threshold b = {b:g}")
     ax[0].set(xlabel="episode t", ylabel="J_r (sum of r in [0, 1])", title="reward J_r")
