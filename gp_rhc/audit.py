@@ -339,7 +339,6 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     from gp_rhc.config import config_from_dict
     from gp_rhc.envs import make
     from gp_rhc.metrics import Ledger
-    from gp_rhc.models import ExactGPModel
     from gp_rhc.runner import generator
 
     opts = opts or AuditOptions()
@@ -350,9 +349,9 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
-    algo = torch.load(run_dir / "checkpoint.pt", weights_only=False)["algorithm"]
-    if not isinstance(algo.model, ExactGPModel):
+    if cfg.model.kind != "exact":  # the sparse GP's variance is not the exact posterior's
         raise ValueError("the lemma audits need the exact GP (model.kind = 'exact')")
+    algo = torch.load(run_dir / "checkpoint.pt", weights_only=False)["algorithm"]
     snaps = _snapshots(run_dir)
     ledger = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
     gen = generator(cfg.seed, AUDIT_STREAM)
