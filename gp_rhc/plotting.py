@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 from collections import defaultdict
@@ -40,6 +41,18 @@ class RunData:
     @property
     def label(self) -> str:
         return self.cfg.get("label") or self.cfg["algorithm"]
+
+    @functools.cached_property
+    def task(self):
+        """The run's task, rebuilt from its config."""
+        from gp_rhc.envs import make
+
+        return make(self.cfg["task"], **self.cfg["task_options"])
+
+    @property
+    def threshold(self) -> float:
+        """The b the run used: the config's, else the task's default."""
+        return self.task.b if self.cfg["b"] is None else self.cfg["b"]
 
     def col(self, name: str) -> np.ndarray:
         return np.array([float(r[name]) for r in self.rows], dtype=float)
@@ -318,12 +331,12 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
     fig, ax = _subplots(2, "Information gain I_T and the paper's Gamma_T")
     table: list[dict] = []
     for label, group in _groups(runs).items():
-        cfg, H = group[0].cfg, group[0].constants["H"] if group[0].constants else None
+        cfg, H = group[0].cfg, group[0].task.horizon
         for axis, key in ((0, "info_gain"), (1, "Gamma")):
             t, m, w = mean_band([r.col(key) for r in group])
             _band(ax[axis], table, label, key, t, m, w)
-        d = len(group[0].rows[0]) and _input_dim(cfg)
-        n = t * (H or 1)
+        d = group[0].task.input_dim
+        n = t * H
         rate = gamma_rate(cfg["model"]["kernel"], torch.tensor(n, dtype=torch.float64), d).numpy()
         scaled = rate * m[-1] / rate[-1] if rate[-1] > 0 else rate
         ax[0].plot(t, scaled, ":", label=f"{label}: {cfg['model']['kernel']} rate in n = T H")
@@ -338,13 +351,6 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "information")
 
 
-def _input_dim(cfg: dict) -> int:
-    from gp_rhc.envs import make
-
-    task = make(cfg["task"], **cfg["task_options"])
-    return task.state_dim + task.action_dim + task.adversary_dim
-
-
 def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
     """Figure 4: reward and utility per episode (played and best-response adversary)."""
     fig, ax = _subplots(2, "Reward and utility per episode (mean, 95% band over seeds)")
@@ -355,26 +361,13 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
             style = "--" if key.startswith("robust") else "-"
             name = label + (" (best-response adversary)" if style == "--" else "")
             _band(ax[axis], table, name, key, t, m, w, style, color=f"C{k}")
-    b = _threshold(runs[0])
+    b = runs[0].threshold
     ax[1].axhline(b, color="k", lw=1, ls=":", label=f"threshold b = {b:g}")
     ax[0].set(xlabel="episode t", ylabel="J_r (sum of r in [0, 1])", title="reward J_r")
     ax[1].set(xlabel="episode t", ylabel="J_u (sum of u in [0, 1])", title="utility J_u")
     for a in ax:
         a.legend(fontsize=7)
     return _save(fig, table, out_dir, "curves")
-
-
-def _threshold(run: RunData) -> float:
-    summary = run.folder / "summary.json"
-    if summary.exists():
-        return json.loads(summary.read_text())["b"]
-    from gp_rhc.envs import make
-
-    return (
-        run.cfg["b"]
-        if run.cfg["b"] is not None
-        else make(run.cfg["task"], **run.cfg["task_options"]).b
-    )
 
 
 def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:
@@ -388,7 +381,7 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
     H = None
     logged = all(np.isfinite(r.col("logged_reward")).all() for r in runs)
     for label, group in _groups(runs).items():
-        H = _horizon(group[0].cfg)
+        H = group[0].task.horizon
         if logged:
             reward = [r.col("logged_reward") / H for r in group]
             cost = [r.col("logged_cost") / H for r in group]
@@ -402,7 +395,7 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
     for label, (x, reward, cost) in (anchors or {}).items():
         ax[0].plot(x, reward, lw=0.6, alpha=0.6, label=f"{label} (published)")
         ax[1].plot(x, cost, lw=0.6, alpha=0.6, label=f"{label} (published)")
-    budget = 1.0 - _threshold(runs[0]) / H
+    budget = 1.0 - runs[0].threshold / H
     ax[1].axhline(budget, color="k", lw=1, ls=":", label=f"budget (H - b) / H = {budget:.2g}")
     unit = "logged by the paper's code" if logged else "r"
     ax[0].set(xlabel="true transitions", ylabel=f"reward per step ({unit})", title="reward")
@@ -413,12 +406,6 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
     for a in ax:
         a.legend(fontsize=7)
     return _save(fig, table, out_dir, "paper_style")
-
-
-def _horizon(cfg: dict) -> int:
-    from gp_rhc.envs import make
-
-    return make(cfg["task"], **cfg["task_options"]).horizon
 
 
 def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
@@ -456,12 +443,11 @@ def plot_trajectory(run: RunData, out_dir: Path, particles: int = 8) -> Path:
     (a best response on the true f), every state coordinate and u per step."""
     import torch
 
-    from gp_rhc.envs import make
     from gp_rhc.hallucination import CommonNoise, rollout_path, true_step
     from gp_rhc.runner import generator
     from gp_rhc.solvers import best_response
 
-    task = make(run.cfg["task"], **run.cfg["task_options"])
+    task = run.task
     algo = torch.load(run.folder / "checkpoint.pt", weights_only=False)["algorithm"]
     gen = generator(run.cfg["seed"], 3 * 10**6)
     noise = CommonNoise.draw(task, particles, gen)
