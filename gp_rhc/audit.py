@@ -173,8 +173,7 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     with torch.no_grad():
         P = rollout_path(task, pi, pibar, true_step(task, noise), noise)
         Z = P.inputs
-        mu, sig = model.predict(Z)
-        sig_norm = sig.norm(dim=-1)  # [n, H]
+        sig_norm = model.predict(Z)[1].norm(dim=-1)  # [n, H]
         sigma_sum = float(sig_norm.sum(-1).mean())
     L_sigma = run_constants["L_sigma"][t]
     if beta <= 0:
@@ -182,11 +181,7 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     # calibration on the visited inputs: the played episode's and the particles' paths
     n0 = snap["n_data"]
     visited = torch.cat([run_constants["Z"][n0 : n0 + H], Z.reshape(-1, Z.shape[-1])])
-    with torch.no_grad():
-        m_v, s_v = model.predict(visited)
-        s_part, a, abar = task.split(visited)
-        F = task._f(s_part, a, abar) - s_part
-        ratio = float(((F - m_v).abs() / (beta * s_v)).max())
+    ratio = float(standardized_errors_of(task, model, visited).abs().max()) / beta
     rows.append(_row(t, "calibration", ratio, 0.0, f"max |f - mu| / (beta sigma), beta={beta:.4g}"))
     hm = HallucinatedModel(task, model, beta, noise)
     worst = {k: (-math.inf, None) for k in ("transition_bind", "reward_bind", "utility_bind")}

@@ -81,11 +81,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a sweep's unfinished cells, then draw its curves; print where everything is."""
     from gp_rhc.plotting import plot_all
-    from gp_rhc.sweep import anchors_of, load_sweep, run_sweep
+    from gp_rhc.sweep import anchors_of, read_sweep, run_sweep
 
     cells = run_sweep(args.sweep, backend=args.backend, workers=args.workers, cluster=args.cluster)
     out = Path(cells[0].out).parent  # every cell lives in the sweep's out folder
-    figures_dir = load_sweep(args.sweep)[1].get("figures", out / "figures")
+    figures_dir = read_sweep(args.sweep).get("figures", out / "figures")
     figures = plot_all(out, figures_dir, anchors_of(args.sweep))
     print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)")
     print("figures: " + ", ".join(str(f) for f in figures))

@@ -69,14 +69,20 @@ class Cell:
         return Path(self.out).name
 
 
-def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
-    """The cells of a sweep file (validated), and the file's settings."""
-    path = Path(path)
+def read_sweep(path: str | Path) -> dict:
+    """A sweep file's settings, with its keys checked (the grid is not built)."""
     with open(path, "rb") as fh:
         data = tomllib.load(fh)
     unknown = sorted(set(data) - set(SWEEP_KEYS))
     if unknown:
         raise ValueError(f"unknown sweep key(s) {unknown}; expected one of {list(SWEEP_KEYS)}")
+    return data
+
+
+def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
+    """The cells of a sweep file (validated), and the file's settings."""
+    path = Path(path)
+    data = read_sweep(path)
     for key in ("base", "out", "seeds", "algorithms"):
         if key not in data:
             raise ValueError(f"sweep file {path} is missing the key `{key}`")
@@ -119,10 +125,8 @@ def anchors_of(path: str | Path) -> dict:
     import numpy as np
 
     path = Path(path)
-    with open(path, "rb") as fh:
-        entries = tomllib.load(fh).get("anchors", [])
     out = {}
-    for entry in entries:
+    for entry in read_sweep(path).get("anchors", []):
         with open(path.parent / entry["file"], newline="") as fh:
             rows = list(csv.DictReader(fh))
         reward = np.array([float(r["Reward"]) for r in rows])
