@@ -66,7 +66,7 @@ def test_mean_band_and_loglog_slope():
 
 
 def test_trajectory_figure_of_a_lane_merge(tmp_path):
-    from gp_rhc.plotting import load_runs, plot_trajectory
+    from gp_rhc.plotting import load_runs, plot_information, plot_trajectory
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
     cfg = load_config(
@@ -88,3 +88,7 @@ def test_trajectory_figure_of_a_lane_merge(tmp_path):
         "utility u",
     }
     assert len([r for r in rows if r["series"] == "utility u"]) == 8 * 6  # particles x H
+    # the information figure on a non-RKHS task (its rate needs the input dimension 6)
+    png = plot_information(load_runs(tmp_path / "run", audit=False), tmp_path / "fig")
+    with open(png.with_suffix(".csv")) as fh:
+        assert "rate" in {r["series"] for r in csv.DictReader(fh)}

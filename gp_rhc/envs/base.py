@@ -237,6 +237,11 @@ class Task:
         return self.lipschitz["u"].value
 
     @property
+    def input_dim(self) -> int:
+        """Dimension of the model input z = (s, a, abar)."""
+        return self.state_dim + self.action_dim + self.adversary_dim
+
+    @property
     def input_low(self) -> torch.Tensor:
         """Lower corner of the operating box of z = (s, a, abar)."""
         return torch.cat([self.state_low, self.action_low, self.adversary_low])

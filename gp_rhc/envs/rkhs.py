@@ -86,11 +86,6 @@ class RKHSWorldTask(Task):
             "u": Lipschitz(bump_lipschitz(self.utility_width), "exact: e^{-1/2} / utility_width"),
         }
 
-    @property
-    def input_dim(self) -> int:
-        """Dimension of z = (s, a, abar)."""
-        return self.state_dim + self.action_dim + self.adversary_dim
-
     def kernel(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """The true kernel matrix k(x_i, y_j) = outputscale exp(-||x_i - y_j||^2 / 2 l^2).
 
