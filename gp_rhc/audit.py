@@ -38,6 +38,7 @@ import torch
 
 from gp_rhc import bounds
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
+from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash, load_artifact
 from gp_rhc.solvers import Player, gradient_play
 
 LEMMAS = (
@@ -286,14 +287,17 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
     return rows
 
 
-def _snapshots(run_dir: Path) -> list[dict]:
-    files = sorted((run_dir / "played").glob("episode_*.pt"))
-    if not files:
+def _snapshots(run_dir: Path, episodes: int, run_hash: str) -> list[dict]:
+    """The played records of episodes 1..``episodes`` (those the checkpoint covers),
+    each checked to belong to the run ``run_hash``."""
+    files = [run_dir / "played" / f"episode_{t:04d}.pt" for t in range(1, episodes + 1)]
+    missing = [f.name for f in files if not f.exists()]
+    if missing:
         raise FileNotFoundError(
-            f"{run_dir / 'played'} has no episode snapshots: audit a run made by this "
+            f"{run_dir / 'played'} lacks {', '.join(missing[:3])}: audit a run made by this "
             "version of gp-rhc (runs record played/episode_XXXX.pt)"
         )
-    return [torch.load(f, weights_only=False) for f in files]
+    return [load_artifact(f, "an episode record", run_hash) for f in files]
 
 
 def run_constants(task, cfg, algo, snaps, opts: AuditOptions, gen) -> dict:
@@ -346,9 +350,14 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     b = task.b if cfg.b is None else cfg.b
     if cfg.model.kind != "exact":  # the sparse GP's variance is not the exact posterior's
         raise ValueError("the lemma audits need the exact GP (model.kind = 'exact')")
-    algo = torch.load(run_dir / "checkpoint.pt", weights_only=False)["algorithm"]
-    snaps = _snapshots(run_dir)
+    run_hash = config_hash(cfg.to_dict())
+    state = load_artifact(run_dir / "checkpoint.pt", "the checkpoint", run_hash)
+    algo, done = state["algorithm"], state["episode"]
+    snaps = _snapshots(run_dir, done, run_hash)
+    # the rows the checkpoint covers (a row after them belongs to an unfinished episode)
     ledger = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
+    if any(t not in ledger for t in range(1, done + 1)):
+        raise IntegrityError(f"{run_dir / 'episodes.csv'} lacks rows the checkpoint covers")
     gen = generator(cfg.seed, AUDIT_STREAM)
     K = run_constants(task, cfg, algo, snaps, opts, gen)
     rows, errors = [], []
@@ -372,7 +381,8 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     constants["L_sigma"] = {str(k): v for k, v in K["L_sigma"].items()}
     # the algorithm's own lam: 0 for RH-UCRL, whose config may carry one it ignores
     constants.update(H=task.horizon, lam=algo.lam, b=b, c=opts.c, R_max=float(task.horizon))
-    (out / "constants.json").write_text(json.dumps(constants, indent=2))
+    constants.update(config_hash=run_hash, episodes=done)
+    atomic_write_text(out / "constants.json", json.dumps(constants, indent=2))  # written last
     return rows, constants
 
 

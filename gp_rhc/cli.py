@@ -51,16 +51,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a config, or resume a results folder; print where the results are."""
-    import json
-
     from gp_rhc.config import config_from_dict, load_config
-    from gp_rhc.runner import run
+    from gp_rhc.runner import read_run_config, run
 
     if args.resume:
         out = Path(args.resume)
-        if not (out / "config.json").exists():
-            raise SystemExit(f"gp-rhc run --resume: {out / 'config.json'} does not exist")
-        cfg = config_from_dict(json.loads((out / "config.json").read_text()))
+        if args.config is not None or args.overwrite:
+            raise SystemExit("gp-rhc run: --resume DIR takes no CONFIG and no --overwrite")
+        if not out.is_dir():
+            raise SystemExit(f"gp-rhc run --resume: {out} is not a results folder")
+        cfg = config_from_dict(read_run_config(out))
     else:
         if args.config is None:
             raise SystemExit("gp-rhc run: give a CONFIG file, or --resume DIR")
@@ -70,7 +70,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if args.out
             else Path("results") / f"{cfg.task}_{cfg.algorithm}_s{cfg.seed}"
         )
-    summary = run(cfg, out, resume=bool(args.resume), progress=True)
+    summary = run(cfg, out, resume=bool(args.resume), progress=True, overwrite=args.overwrite)
     print(
         f"R_T = {summary['R_T']:.4g}, V_T = {summary['V_T']:.4g} after {summary['episodes']} "
         f"episodes\nresults: {out / 'episodes.csv'}\nsummary: {out / 'summary.json'}"
@@ -83,10 +83,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from gp_rhc.plotting import plot_all
     from gp_rhc.sweep import anchors_of, read_sweep, run_sweep
 
-    cells = run_sweep(args.sweep, backend=args.backend, workers=args.workers, cluster=args.cluster)
+    cells = run_sweep(
+        args.sweep,
+        backend=args.backend,
+        workers=args.workers,
+        cluster=args.cluster,
+        keep_stale=args.keep_stale,
+    )
     out = Path(cells[0].out).parent  # every cell lives in the sweep's out folder
     figures_dir = read_sweep(args.sweep).get("figures", out / "figures")
-    figures = plot_all(out, figures_dir, anchors_of(args.sweep))
+    figures = plot_all(out, figures_dir, anchors_of(args.sweep), folders=[c.out for c in cells])
     print(f"results: {out}/<cell>/episodes.csv ({len(cells)} cells)")
     print("figures: " + ", ".join(str(f) for f in figures))
     return 0
@@ -133,12 +139,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
     p.add_argument("--out", type=Path, default=None, help="results folder")
     p.add_argument("--resume", type=Path, default=None, help="continue this results folder")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear the results folder first (a folder holding another run is refused without it)",
+    )
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("sweep", help="run a grid of configs (seeds x algorithms x tasks x lam)")
     p.add_argument("sweep", type=Path, help="TOML sweep file")
     p.add_argument("--backend", choices=("local", "submitit"), default="local")
     p.add_argument("--workers", type=int, default=None, help="local processes (default: file's)")
     p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
+    p.add_argument(
+        "--keep-stale",
+        action="store_true",
+        help="refuse to run if a cell's folder holds another config (default: clear and rerun it)",
+    )
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("audit", help="evaluate both sides of each lemma on a finished run")
     p.add_argument("path", type=Path, help="a run folder")
@@ -154,8 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (FileNotFoundError, ValueError, TypeError) as err:  # bad input: say it, no traceback
-        print(f"gp-rhc {args.command}: {err}", file=sys.stderr)
+    except (OSError, ValueError, TypeError) as err:  # bad input: say it, no traceback
+        detail = (
+            f"{err.strerror}: {err.filename}" if isinstance(err, OSError) and err.filename else err
+        )
+        print(f"gp-rhc {args.command}: {detail}", file=sys.stderr)
         return 2
 
 

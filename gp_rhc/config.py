@@ -21,8 +21,8 @@ horizon = 20
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
-import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,71 +32,125 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from gp_rhc.models.kernels import KERNELS
+from gp_rhc.validation import check_type
+
 ALGORITHMS = ("rhc_ucrl", "rh_ucrl", "nominal", "primal_dual", "greedy", "pessimistic")
+
+
+BIG = 1e6  # the largest value a scale, rate or weight may take (1e308 overflows the solves)
+
+
+def setting(
+    default=dataclasses.MISSING, low=None, high=None, low_open=False, high_open=False, doc: str = ""
+):
+    """A config field with its allowed range (checked on load by :func:`check_ranges`)
+    and a one-line description."""
+    meta = {"low": low, "high": high, "low_open": low_open, "high_open": high_open, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+def check_ranges(section, where: str = "") -> None:
+    """Check every field of a config dataclass against its :func:`setting` range.
+
+    Raises:
+        ValueError: naming the config key, the allowed range and the value given.
+    """
+    for f in dataclasses.fields(section):
+        low, high = f.metadata.get("low"), f.metadata.get("high")
+        value = getattr(section, f.name)
+        if value is None or (low is None and high is None) or isinstance(value, str):
+            continue
+        lo_open, hi_open = f.metadata["low_open"], f.metadata["high_open"]
+        x = float(value)
+        ok = math.isfinite(x)
+        ok = ok and (low is None or (x > low if lo_open else x >= low))
+        ok = ok and (high is None or (x < high if hi_open else x <= high))
+        if not ok:
+            lo = "-inf" if low is None else f"{low:g}" if isinstance(low, float) else str(low)
+            hi = "inf" if high is None else f"{high:g}" if isinstance(high, float) else str(high)
+            span = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+            key = f"{where}.{f.name}" if where else f.name
+            kind = "an integer" if isinstance(value, int) else "a finite number"
+            raise ValueError(f"config key `{key}` must be {kind} in {span}, got {value!r}")
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    kind: str = "exact"
-    hyper: str = "fixed"
-    kernel: str = "rbf"
-    lengthscale: float = 1.0
-    outputscale: float = 0.25
-    noise: float = 1e-4
-    members: int = 5  # ensemble: networks, hidden width, Adam steps per episode
-    hidden: int = 32
-    epochs: int = 300
+    """``[model]``: the model of f (kind), its kernel and hyperparameters."""
+
+    kind: str = setting("exact", doc="exact | sparse | ensemble")
+    hyper: str = setting("fixed", doc="fixed hyperparameters, or fitted by marginal likelihood")
+    kernel: str = setting("rbf", doc="one of gp_rhc.models.kernels.KERNELS")
+    lengthscale: float = setting(1.0, 0.0, BIG, low_open=True, doc="kernel lengthscale")
+    outputscale: float = setting(0.25, 0.0, BIG, low_open=True, doc="kernel output variance")
+    noise: float = setting(1e-4, 0.0, BIG, low_open=True, doc="observation noise variance")
+    members: int = setting(5, 1, 1000, doc="ensemble: networks")
+    hidden: int = setting(32, 1, 10**5, doc="ensemble: hidden width")
+    epochs: int = setting(300, 1, 10**7, doc="ensemble: Adam steps per episode")
 
 
 @dataclass(frozen=True)
 class BetaConfig:
-    schedule: str = "constant"
-    value: float = 1.0
-    delta: float = 0.05
-    B: float = 1.0
-    R: float | None = None  # the noise level; the task's noise_std by default
-    target: float = 0.95
+    """``[beta]``: the confidence-width schedule beta_t."""
+
+    schedule: str = setting("constant", doc="rkhs | igp_ucb | constant | recalibrated")
+    value: float = setting(1.0, 0.0, BIG, doc="constant: beta; recalibrated: the first beta")
+    delta: float = setting(0.05, 0.0, 1.0, True, True, doc="failure probability, in (0, 1)")
+    B: float = setting(1.0, 0.0, BIG, low_open=True, doc="RKHS-norm bound of f")
+    R: float | None = setting(None, 0.0, BIG, low_open=True, doc="noise level (task's if unset)")
+    target: float = setting(0.95, 0.0, 1.0, True, True, doc="recalibrated: target coverage")
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    iters: int = 40
-    lr: float = 0.05
-    particles: int = 8
-    restarts: int = 1
-    eta_mode: str = "separate"
-    policy: str = "affine"  # the agent's policy class (and the oracle's): affine | rbf | mlp
-    dual_lr: float = 0.5  # primal_dual: nu <- [nu + dual_lr (b - J_u)]_+ after each episode
+    """``[planner]``: the gradient-play budget of lines 9 and 10."""
+
+    iters: int = setting(40, 1, 10**6, doc="gradient steps per line")
+    lr: float = setting(0.05, 0.0, BIG, low_open=True, doc="step size")
+    particles: int = setting(8, 1, 10**5, doc="noise sequences (common random numbers)")
+    restarts: int = setting(1, 1, 1000, doc="independent starts per line")
+    eta_mode: str = setting("separate", doc="separate etas for J_r and J_u, or one joint eta")
+    policy: str = setting("affine", doc="the agent's (and the oracle's) class: affine | rbf | mlp")
+    dual_lr: float = setting(
+        0.5, 0.0, BIG, low_open=True, doc="primal_dual: nu <- [nu + dual_lr (b - J_u)]_+"
+    )
 
 
 @dataclass(frozen=True)
 class LedgerConfig:
-    eval_particles: int = 16
-    br_iters: int = 100
-    br_restarts: int = 4
-    oracle: bool = True
-    oracle_iters: int = 100
-    oracle_restarts: int = 8
+    """``[ledger]``: the budget of the ground-truth evaluation on the true f."""
+
+    eval_particles: int = setting(16, 2, 10**6, doc="noise sequences per evaluation (>= 2)")
+    br_iters: int = setting(100, 1, 10**6, doc="best-response gradient steps")
+    br_restarts: int = setting(4, 1, 1000, doc="best-response starts")
+    oracle: bool = setting(True, doc="compute pi* (regret is unknown without it)")
+    oracle_iters: int = setting(100, 1, 10**6, doc="oracle gradient steps")
+    oracle_restarts: int = setting(8, 1, 1000, doc="oracle starts")
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    task: str
-    algorithm: str
-    episodes: int
-    seed: int = 0
-    lam: float = 50.0
-    lam_kappa: float | None = None  # lam = episodes^kappa (thm:1), kappa in (0, 1/2)
-    b: float | None = None
-    label: str = ""  # the run's name in figures (the algorithm's by default)
-    task_options: dict = field(default_factory=dict)
+    """A run: the task, the algorithm, the episodes and every budget (validated on load)."""
+
+    task: str = setting(doc="a registry name of gp_rhc.envs")
+    algorithm: str = setting(doc="one of ALGORITHMS")
+    episodes: int = setting(low=1, high=10**6, doc="episodes T")
+    seed: int = setting(0, 0, 2**62, doc="seed of every random draw")
+    lam: float = setting(50.0, 0.0, BIG, doc="penalty weight lam (ignored by rh_ucrl)")
+    lam_kappa: float | None = setting(
+        None, 0.0, 0.5, True, True, doc="lam = episodes^kappa (thm:1), kappa in (0, 1/2)"
+    )
+    b: float | None = setting(None, doc="utility threshold (the task's default if unset)")
+    label: str = setting("", doc="the run's name in figures (the algorithm's by default)")
+    task_options: dict = field(default_factory=dict, metadata={"doc": "overrides of make()"})
     model: ModelConfig = field(default_factory=ModelConfig)
     beta: BetaConfig = field(default_factory=BetaConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ledger: LedgerConfig = field(default_factory=LedgerConfig)
 
     def __post_init__(self) -> None:
-        from gp_rhc.envs import TASKS
+        from gp_rhc.envs import TASKS, make
 
         if self.task not in TASKS:
             raise ValueError(
@@ -106,17 +160,13 @@ class RunConfig:
             raise ValueError(
                 f"config key `algorithm`: {self.algorithm!r} is not one of {ALGORITHMS}"
             )
-        if self.episodes < 1:
-            raise ValueError(f"config key `episodes` must be >= 1, got {self.episodes}")
-        if self.lam < 0:
-            raise ValueError(f"config key `lam` must be >= 0, got {self.lam}")
-        if self.lam_kappa is not None and not 0.0 < self.lam_kappa < 0.5:
-            raise ValueError(
-                f"config key `lam_kappa` must be in (0, 1/2) (lam = T^kappa), got {self.lam_kappa}"
-            )
+        check_ranges(self)
+        for section in ("model", "beta", "planner", "ledger"):
+            check_ranges(getattr(self, section), section)
         choices = {
             ("model", "kind"): ("exact", "sparse", "ensemble"),
             ("model", "hyper"): ("fixed", "fitted"),
+            ("model", "kernel"): KERNELS,
             ("beta", "schedule"): ("rkhs", "igp_ucb", "constant", "recalibrated"),
             ("planner", "eta_mode"): ("separate", "joint"),
             ("planner", "policy"): ("affine", "rbf", "mlp"),
@@ -125,37 +175,18 @@ class RunConfig:
             value = getattr(getattr(self, section), key)
             if value not in allowed:
                 raise ValueError(f"config key `{section}.{key}`: {value!r} is not one of {allowed}")
+        try:  # the task's own checks name the option
+            task = make(self.task, **self.task_options)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"config key `task_options`: {err}") from None
+        if self.b is not None and not 0.0 <= self.b <= task.horizon:
+            raise ValueError(
+                f"config key `b` must be a finite number in [0, H = {task.horizon}] (the "
+                f"utility sums H steps of u in [0, 1]), got {self.b!r}"
+            )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def _check_type(where: str, value, annotation):
-    """Return ``value`` if it fits ``annotation`` (int is accepted for float), else raise."""
-    origin = typing.get_origin(annotation)
-    if origin in (typing.Union, types.UnionType):
-        options = typing.get_args(annotation)
-        for option in options:
-            try:
-                return _check_type(where, value, option)
-            except TypeError:
-                pass
-        raise TypeError(f"config key `{where}` must be {annotation}, got {value!r}")
-    if annotation is type(None):
-        if value is None:
-            return None
-        raise TypeError(f"config key `{where}` must be None, got {value!r}")
-    if annotation is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    expected = origin or annotation
-    if expected is dict and isinstance(value, dict):
-        return dict(value)
-    if isinstance(value, bool) and expected is not bool:
-        raise TypeError(f"config key `{where}` must be {annotation.__name__}, got {value!r}")
-    if not isinstance(value, expected):
-        name = getattr(annotation, "__name__", str(annotation))
-        raise TypeError(f"config key `{where}` must be {name}, got {value!r}")
-    return value
 
 
 def _build(cls, data: dict, where: str = ""):
@@ -176,7 +207,7 @@ def _build(cls, data: dict, where: str = ""):
         if dataclasses.is_dataclass(hint):
             kwargs[name] = _build(hint, data[name], key)
         else:
-            kwargs[name] = _check_type(key, data[name], hint)
+            kwargs[name] = check_type(f"config key `{key}`", data[name], hint)
     missing = [
         f.name
         for f in dataclasses.fields(cls)
@@ -194,18 +225,32 @@ def config_from_dict(data: dict) -> RunConfig:
     return _build(RunConfig, data)
 
 
+def read_toml(path: str | Path, what: str = "config file") -> dict:
+    """Parse a TOML file, with one-line errors that name it (missing, a folder, not
+    UTF-8, not TOML)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise ValueError(f"{what} {path} is not a file")
+    try:
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{what} {path} is not UTF-8 text ({err.reason} at byte {err.start})"
+        ) from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{what} {path} is not valid TOML: {err}") from None
+
+
 def load_config(path: str | Path, **overrides) -> RunConfig:
     """Read and validate a TOML run configuration; ``overrides`` replace top-level keys
     (a table, e.g. ``beta={"schedule": "rkhs"}``, merges into the file's table)."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"config file {path} does not exist")
-    with open(path, "rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as err:
-            raise ValueError(f"config file {path} is not valid TOML: {err}") from None
-    return config_from_dict(merge(data, {k: v for k, v in overrides.items() if v is not None}))
+    data = read_toml(path)
+    try:
+        return config_from_dict(merge(data, {k: v for k, v in overrides.items() if v is not None}))
+    except (TypeError, ValueError) as err:
+        raise type(err)(f"{path}: {err}") from None
 
 
 def merge(data: dict, overrides: dict) -> dict:

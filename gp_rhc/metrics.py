@@ -9,8 +9,12 @@ robust violation uses the best-response adversary instead. Negative instantaneou
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 from pathlib import Path
+
+from gp_rhc.integrity import IntegrityError, atomic_write_text, text_checksum
 
 COLUMNS = (
     "episode",
@@ -54,18 +58,33 @@ def violation(b: float, J_u: float) -> float:
 
 
 class Ledger:
-    """``episodes.csv``: one row an episode, appended and flushed as it goes."""
+    """``episodes.csv``: one row an episode, appended, flushed and synced as it goes.
 
-    def __init__(self, path: Path, keep_rows: int = 0) -> None:
+    The ledger keeps the exact text of every row it wrote (``lines``), so a checkpoint
+    can record which rows it covers and a resume can check the file against them
+    (:func:`verify_rows`). A new ledger, or one continued from a checkpoint, replaces
+    the file atomically (temporary file, then rename): a kill at any moment leaves either
+    the old rows or the new ones.
+    """
+
+    def __init__(self, path: Path, lines: list[str] | None = None, totals: dict | None = None):
         self.path = Path(path)
-        rows = self.read(self.path)[:keep_rows] if keep_rows and self.path.exists() else []
-        self.R_T = float(rows[-1]["R_T"]) if rows else 0.0
-        self.V_T = float(rows[-1]["V_T"]) if rows else 0.0
-        self.Gamma = float(rows[-1]["Gamma"]) if rows else 0.0
-        with open(self.path, "w", newline="") as fh:  # drop rows after the checkpoint
-            writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
+        self.lines = list(lines or [])
+        totals = totals or {}
+        self.R_T = float(totals.get("R_T", 0.0))
+        self.V_T = float(totals.get("V_T", 0.0))
+        self.Gamma = float(totals.get("Gamma", 0.0))
+        atomic_write_text(self.path, "".join(line + "\n" for line in [HEADER, *self.lines]))
+
+    @property
+    def totals(self) -> dict:
+        """The running sums after the last row: R_T, V_T and Gamma."""
+        return {"R_T": self.R_T, "V_T": self.V_T, "Gamma": self.Gamma}
+
+    @property
+    def checksum(self) -> str:
+        """SHA-256 of the rows written so far (what a checkpoint covers)."""
+        return text_checksum(self.lines)
 
     def append(self, row: dict) -> dict:
         """Accumulate R_T, V_T and Gamma, write the row, flush; returns the full row."""
@@ -79,12 +98,87 @@ class Ledger:
             "Gamma": self.Gamma,
             "regret_negative": bool(row["regret"] < 0),
         }
+        line = format_row(row)
         with open(self.path, "a", newline="") as fh:
-            csv.DictWriter(fh, fieldnames=COLUMNS).writerow(row)
+            fh.write(line + "\n")
             fh.flush()
+            os.fsync(fh.fileno())
+        self.lines.append(line)
         return row
 
     @staticmethod
     def read(path: Path) -> list[dict]:
+        """The rows of an ``episodes.csv`` as dicts of strings."""
         with open(path, newline="") as fh:
             return list(csv.DictReader(fh))
+
+
+def format_row(row: dict) -> str:
+    """One ledger row as a CSV line (no line terminator), columns in :data:`COLUMNS` order."""
+    buf = io.StringIO()
+    csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n").writerow(row)
+    return buf.getvalue()[:-1]
+
+
+HEADER = ",".join(COLUMNS)
+
+
+def verify_rows(path: Path, lines: list[str]) -> tuple[list[str], str]:
+    """Check ``episodes.csv`` against the rows a checkpoint covers before a resume.
+
+    The file must start with exactly those rows. What may follow is the row of the episode
+    that was running when the run stopped (complete or torn: it is dropped and redone).
+    The one repair made is a torn last covered row (a kill inside its write), restored from
+    the checkpoint's copy.
+
+    Args:
+        path: the run's ``episodes.csv``.
+        lines: the rows the checkpoint covers, as written (:attr:`Ledger.lines`).
+
+    Returns:
+        The verified rows (``lines``), and a note of what was dropped or repaired ("" if
+        nothing was).
+
+    Raises:
+        IntegrityError: the file is missing, has another header, fewer rows, a row that
+            differs from the checkpoint's, or more than one row after them.
+    """
+    K = len(lines)
+    fix = "restore it, or rerun with --overwrite to start the run afresh"
+    if not path.exists():
+        if K == 0:
+            return [], ""
+        raise IntegrityError(f"{path} is missing, but the checkpoint covers {K} episodes; {fix}")
+    text = path.read_text()
+    found = text.split("\n")
+    torn_tail = found[-1] != ""  # the last line has no newline: its write was cut
+    found = found[:-1] if not torn_tail else found
+    if not found or found[0] != HEADER:
+        if K == 0 and not text.strip():
+            return [], ""
+        raise IntegrityError(f"{path} has no ledger header (it was emptied or replaced); {fix}")
+    rows = found[1:]
+    if torn_tail and len(rows) == K and rows[-1] != lines[-1] and lines[-1].startswith(rows[-1]):
+        return lines, f"repaired the torn row of episode {K} from the checkpoint"
+    for i, (have, want) in enumerate(zip(rows, lines, strict=False)):
+        if have != want:
+            raise IntegrityError(
+                f"{path}: the row of episode {i + 1} differs from the one the checkpoint "
+                f"recorded (it was edited, or the file belongs to another run); {fix}"
+            )
+    if len(rows) < K:
+        raise IntegrityError(
+            f"{path} has {len(rows)} rows, but the checkpoint covers {K} episodes "
+            f"(rows were deleted); {fix}"
+        )
+    if len(rows) > K + 1:
+        raise IntegrityError(
+            f"{path} has {len(rows)} rows, more than the {K} the checkpoint covers plus the "
+            f"episode that was running (two writers?); {fix}"
+        )
+    note = (
+        f"dropped the row of episode {K + 1}, which the checkpoint does not cover"
+        if (len(rows) > K)
+        else ""
+    )
+    return lines, note

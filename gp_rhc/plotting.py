@@ -67,14 +67,19 @@ def _read_csv(path: Path) -> list:
         return list(csv.DictReader(fh))
 
 
-def load_runs(path: str | Path, audit: bool = True) -> list[RunData]:
-    """The run folders at or under ``path``; with ``audit=True`` a run without
-    ``audit/constants.json`` is audited first (the bounds need L_sigma and C)."""
+def load_runs(
+    path: str | Path, audit: bool = True, folders: list[str | Path] | None = None
+) -> list[RunData]:
+    """The run folders at or under ``path`` (or exactly ``folders``, say a sweep's own
+    cells); with ``audit=True`` a run without ``audit/constants.json`` is audited first
+    (the bounds need L_sigma and C)."""
     from gp_rhc.audit import audit_run
 
     runs = []
-    for cell in run_folders(path):
-        folder = Path(cell.out)
+    chosen = [Path(f) for f in folders] if folders is not None else None
+    for folder in chosen if chosen is not None else [Path(c.out) for c in run_folders(path)]:
+        if not (folder / "episodes.csv").exists():
+            continue
         cfg = json.loads((folder / "config.json").read_text())
         rows = _read_csv(folder / "episodes.csv")
         if not rows:
@@ -154,6 +159,8 @@ def log10_bounds(run: RunData) -> dict | None:
     if K.get("L_u") is None and lam > 0:  # L_{r,lam,u} needs L_u
         return None
     beta = np.maximum.accumulate(run.col("beta"))
+    if not beta[-1] > 0:  # no confidence set (the greedy baseline): the bound is not defined
+        return None
     Gamma = run.col("Gamma")
     L = K["L_r"] if lam == 0 else bounds.L_rlu(K["L_r"], K["L_u"], lam)
     out = defaultdict(list)
@@ -448,7 +455,9 @@ def plot_trajectory(run: RunData, out_dir: Path, particles: int = 8) -> Path:
     from gp_rhc.solvers import best_response
 
     task = run.task
-    algo = torch.load(run.folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    from gp_rhc.integrity import load_artifact
+
+    algo = load_artifact(run.folder / "checkpoint.pt", "the checkpoint")["algorithm"]
     gen = generator(run.cfg["seed"], 3 * 10**6)
     noise = CommonNoise.draw(task, particles, gen)
     _, worst = best_response(task, algo.policy, algo.adversary, "J_u", noise, generator=gen)
@@ -477,11 +486,15 @@ def plot_trajectory(run: RunData, out_dir: Path, particles: int = 8) -> Path:
 
 
 def plot_all(
-    path: str | Path, out_dir: str | Path | None = None, anchors: dict | None = None
+    path: str | Path,
+    out_dir: str | Path | None = None,
+    anchors: dict | None = None,
+    folders: list[str | Path] | None = None,
 ) -> list[Path]:
-    """Every figure for the runs at or under ``path`` into ``out_dir`` (path/figures);
-    ``anchors`` are published curves for the paper-style figure."""
-    runs = load_runs(path)
+    """Every figure for the runs at or under ``path`` (or exactly ``folders``) into
+    ``out_dir`` (path/figures); ``anchors`` are published curves for the paper-style
+    figure."""
+    runs = load_runs(path, folders=folders)
     out_dir = Path(path) / "figures" if out_dir is None else Path(out_dir)
     figures = [plot_curves(runs, out_dir), plot_paper_style(runs, out_dir, anchors)]
     if any(r.constants for r in runs):

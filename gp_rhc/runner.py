@@ -1,12 +1,18 @@
-"""Episodes, persistence and resume: one results folder a run.
+"""Episodes, persistence and resume: one results folder a run, owned by one process.
 
-``run(config, out)`` writes ``config.json``, appends ``episodes.csv`` after every episode,
-checkpoints the algorithm (GP data and factor, policies, etas) and the ledger's totals to
-``checkpoint.pt`` (written to a temporary file, then renamed), caches the oracle pi* in
-``oracle.pt`` and ends with ``summary.json``. Every random draw of episode t comes from a
-generator seeded by (seed, t), so ``run(..., resume=True)`` after a crash, even a SIGKILL
-mid-episode, continues from the last checkpoint and ends with the same numbers as an
-uninterrupted run.
+``run(config, out)`` takes the folder's lock (:class:`~gp_rhc.integrity.FolderLock`),
+writes ``config.json``, appends ``episodes.csv`` after every episode, checkpoints the
+algorithm (GP data and factor, policies, etas), the ledger's totals and the exact rows
+it covers to ``checkpoint.pt``, caches the oracle pi* in ``oracle.pt`` and ends with
+``summary.json``. Every record carries the run's config hash
+(:func:`~gp_rhc.integrity.config_hash`) and is rejected when it belongs to another
+config. Every random draw of episode t comes from a generator seeded by (seed, t), so a
+resume after a crash, even a SIGKILL mid-episode, continues from the last checkpoint and
+ends with the same numbers as an uninterrupted run.
+
+A folder is fresh (missing or empty), the run's own (its ``config.json`` is this
+config: the run continues where its checkpoint left it), or foreign (refused unless
+``overwrite=True``, which clears it first).
 """
 
 from __future__ import annotations
@@ -14,7 +20,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +34,16 @@ from gp_rhc.config import RunConfig, config_from_dict
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, true_J
 from gp_rhc.information import gamma_paper_increment
-from gp_rhc.metrics import Ledger, instantaneous_regret, violation
+from gp_rhc.integrity import (
+    LOCK_NAME,
+    FolderLock,
+    IntegrityError,
+    atomic_save,
+    atomic_write_text,
+    config_hash,
+    load_artifact,
+)
+from gp_rhc.metrics import Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.models import ExactGPModel
 from gp_rhc.oracles import oracle_pi_star
 from gp_rhc.policies import adversary_policy, agent_policy
@@ -42,13 +59,14 @@ def generator(seed: int, stream: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(state % (2**63)))
 
 
-def oracle_value(task, cfg: RunConfig, b: float, out: Path) -> float | None:
-    """Robust reward of pi* (eqn:opt) in the agent's policy class, cached in ``oracle.pt``."""
+def oracle_value(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> float | None:
+    """Robust reward of pi* (eqn:opt) in the agent's policy class, cached in ``oracle.pt``
+    (with the run's config hash: a cached oracle of another config is refused)."""
     if not cfg.ledger.oracle:
         return None
     path = out / "oracle.pt"
     if path.exists():
-        return torch.load(path, weights_only=False)["robust_reward"]
+        return load_artifact(path, "the cached oracle", run_hash)["robust_reward"]
     gen = generator(cfg.seed, ORACLE_SEED)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     o = oracle_pi_star(
@@ -63,19 +81,14 @@ def oracle_value(task, cfg: RunConfig, b: float, out: Path) -> float | None:
         generator=gen,
     )
     record = {
+        "config_hash": run_hash,
         "robust_reward": float(o.robust_reward.value),
         "robust_utility": float(o.robust_utility.value),
         "feasible": o.feasible,
         "policy": o.policy.state_dict(),
     }
-    _atomic_save(record, path)
+    atomic_save(record, path)
     return record["robust_reward"]
-
-
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 def evaluate_episode(
@@ -116,7 +129,7 @@ def evaluate_episode(
     }
 
 
-def save_played(algo, episode: int, out: Path) -> None:
+def save_played(algo, episode: int, out: Path, run_hash: str) -> None:
     """What the lemma audits need of episode t: the played pair (pi_t, pibar_t), the etas
     and beta_{t-1} of the solve that chose them, and the model's size and hyperparameters
     before the episode's data (the data itself is in the final checkpoint)."""
@@ -124,6 +137,7 @@ def save_played(algo, episode: int, out: Path) -> None:
     folder = out / "played"
     folder.mkdir(exist_ok=True)
     record = {
+        "config_hash": run_hash,
         "episode": episode,
         "beta": algo.beta,
         "weight": algo.nu if algo.algorithm == "primal_dual" else algo.lam,
@@ -137,7 +151,7 @@ def save_played(algo, episode: int, out: Path) -> None:
             **{f"p_{k}": e for k, e in algo.etas_p.items()},
         },
     }
-    _atomic_save(record, folder / f"episode_{episode:04d}.pt")
+    atomic_save(record, folder / f"episode_{episode:04d}.pt")
 
 
 def progress_line(row: dict, episodes: int, width: int = 20) -> str:
@@ -150,54 +164,184 @@ def progress_line(row: dict, episodes: int, width: int = 20) -> str:
     )
 
 
-def run(cfg: RunConfig, out: str | Path, resume: bool = False, progress: bool = False) -> dict:
-    """Run (or resume) the experiment of ``cfg`` into the folder ``out``."""
+def config_differences(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """The keys whose values differ between two config dicts, as ``key: old -> new``."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key, "<unset>"), new.get(key, "<unset>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(f"{prefix}{key}: {a!r} -> {b!r}")
+    return out
+
+
+def prepare_folder(out: Path) -> None:
+    """Create the results folder ``out``, or raise a one-line error naming it."""
+    if out.exists() and not out.is_dir():
+        raise IntegrityError(f"results folder {out} is a file; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write_test.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise IntegrityError(
+            f"cannot write the results folder {out}: {err.strerror or err}; choose another --out"
+        ) from None
+
+
+def read_run_config(out: Path) -> dict:
+    """A results folder's ``config.json`` as a dict, or an error saying what is wrong."""
+    path = out / "config.json"
+    if not path.exists():
+        raise IntegrityError(
+            f"{out} is not empty and holds no gp-rhc run (no config.json); choose another "
+            "--out, or pass --overwrite to clear it"
+        )
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise IntegrityError(
+            f"{path} is not readable JSON ({err}); --overwrite clears it"
+        ) from None
+
+
+@dataclass
+class Start:
+    """Where a run (re)starts: the episodes done, the checkpointed algorithm (None for a
+    fresh start), the ledger rows the checkpoint covers and their running totals."""
+
+    episode: int = 0
+    algorithm: object | None = None
+    lines: list[str] = field(default_factory=list)
+    totals: dict = field(default_factory=dict)
+
+
+def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrite: bool) -> Start:
+    """Decide, under the folder's lock, whether ``out`` starts fresh or continues.
+
+    Fresh: the folder is empty (or ``overwrite`` cleared it). Continued: its
+    ``config.json`` equals ``cfg``, and the checkpoint, made with the same config, covers
+    exactly the first rows of ``episodes.csv`` (:func:`~gp_rhc.metrics.verify_rows`).
+    Anything else is refused with an :class:`~gp_rhc.integrity.IntegrityError`.
+    """
+    cfg_dict = json.loads(json.dumps(cfg.to_dict()))
+    contents = [p for p in out.iterdir() if p.name != LOCK_NAME]
+    if overwrite:
+        for p in contents:
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        contents = []
+    if not contents:
+        if resume:
+            raise IntegrityError(f"cannot resume {out}: the folder is empty")
+        atomic_write_text(out / "config.json", json.dumps(cfg_dict, indent=2))
+        return Start()
+    saved = read_run_config(out)
+    if saved != cfg_dict:
+        diff = "; ".join(config_differences(saved, cfg_dict)[:4])
+        verb = "cannot resume" if resume else "refusing to write into"
+        raise IntegrityError(
+            f"{verb} {out}: its config.json differs from this config ({diff}); use another "
+            "--out, or --overwrite to replace that run"
+        )
+    ckpt = out / "checkpoint.pt"
+    if not ckpt.exists():  # stopped inside episode 1: nothing to continue, start in place
+        verify_rows(out / "episodes.csv", [])
+        return Start()
+    state = load_artifact(ckpt, "the checkpoint")
+    if state.get("config_hash") != run_hash:
+        theirs = state.get("config")
+        diff = (
+            "; ".join(config_differences(theirs, cfg_dict)[:4])
+            if isinstance(theirs, dict)
+            else "it records no config: made by another version of gp-rhc"
+        )
+        raise IntegrityError(
+            f"{ckpt} was made with another config than {out / 'config.json'} ({diff}): the "
+            "config was edited after the run started, or the checkpoint comes from another "
+            "run; --overwrite starts afresh"
+        )
+    if not 0 < state["episode"] <= cfg.episodes:
+        raise IntegrityError(f"{ckpt} covers {state['episode']} of {cfg.episodes} episodes")
+    lines, note = verify_rows(out / "episodes.csv", state["ledger_lines"])
+    if note:
+        print(f"resume {out}: {note}", flush=True)
+    return Start(state["episode"], state["algorithm"], lines, state["totals"])
+
+
+def run(
+    cfg: RunConfig,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = False,
+    overwrite: bool = False,
+) -> dict:
+    """Run (or continue) the experiment of ``cfg`` into the folder ``out``.
+
+    Args:
+        cfg: a validated run config.
+        out: the results folder; created if missing.
+        resume: insist on continuing (an empty folder is then an error). Without it a
+            folder that holds this very config continues too, and one that holds
+            another config is refused.
+        progress: print one progress line an episode.
+        overwrite: clear ``out`` first, whatever it holds.
+
+    Returns:
+        The summary (also written to ``summary.json``).
+
+    Raises:
+        IntegrityError: ``out`` is in use, holds another run, or holds files that do not
+            match its checkpoint (the message names the file and the fix).
+    """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
-    if resume:
-        if not config_path.exists():
-            raise FileNotFoundError(f"cannot resume: {config_path} does not exist")
-        saved = json.loads(config_path.read_text())
-        if saved != json.loads(json.dumps(cfg.to_dict())):
-            raise ValueError(f"cannot resume {out}: its config.json differs from this config")
-    config_path.write_text(json.dumps(cfg.to_dict(), indent=2))
+    prepare_folder(out)
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
-    start, algo = 0, None
-    if resume and ckpt_path.exists():
-        state = torch.load(ckpt_path, weights_only=False)
-        start, algo = state["episode"], state["algorithm"]
-    algo = algo or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
-    ledger = Ledger(out / "episodes.csv", keep_rows=start)
-    oracle_R = oracle_value(task, cfg, b, out)
-    for t in range(start, cfg.episodes):
-        t0 = time.perf_counter()
-        gen = generator(cfg.seed, t)
-        with torch.no_grad():
-            traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
-        row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, oracle_R, cfg, gen)}
-        save_played(algo, t + 1, out)
-        algo.observe(traj)
-        row["info_gain"] = float(algo.model.information_gain.sum())
-        row.update(algo.plan(gen))
-        row["seconds"] = time.perf_counter() - t0
-        row = ledger.append(row)
-        _atomic_save({"episode": t + 1, "algorithm": algo}, ckpt_path)
-        if progress:
-            print(progress_line(row, cfg.episodes), flush=True)
-    rows = Ledger.read(out / "episodes.csv")
-    summary = {
-        "episodes": len(rows),
-        "R_T": float(rows[-1]["R_T"]),
-        "V_T": float(rows[-1]["V_T"]),
-        "oracle_robust_reward": oracle_R,
-        "b": b,
-        "task": cfg.task,
-        "algorithm": cfg.algorithm,
-        "regret_unknown": oracle_R is None or math.isnan(float(rows[-1]["R_T"])),
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    run_hash = config_hash(cfg.to_dict())
+    with FolderLock(out):
+        start = open_folder(out, cfg, run_hash, resume, overwrite)
+        algo = start.algorithm or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
+        ledger = Ledger(out / "episodes.csv", start.lines, start.totals)
+        oracle_R = oracle_value(task, cfg, b, out, run_hash)
+        for t in range(start.episode, cfg.episodes):
+            t0 = time.perf_counter()
+            gen = generator(cfg.seed, t)
+            with torch.no_grad():
+                traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
+            row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, oracle_R, cfg, gen)}
+            save_played(algo, t + 1, out, run_hash)
+            algo.observe(traj)
+            row["info_gain"] = float(algo.model.information_gain.sum())
+            row.update(algo.plan(gen))
+            row["seconds"] = time.perf_counter() - t0
+            row = ledger.append(row)
+            checkpoint = {
+                "config_hash": run_hash,
+                "config": cfg.to_dict(),
+                "episode": t + 1,
+                "ledger_lines": list(ledger.lines),
+                "ledger_checksum": ledger.checksum,
+                "totals": ledger.totals,
+                "algorithm": algo,
+            }
+            atomic_save(checkpoint, out / "checkpoint.pt")
+            if progress:
+                print(progress_line(row, cfg.episodes), flush=True)
+        summary = {
+            "config_hash": run_hash,
+            "episodes": len(ledger.lines),
+            "complete": len(ledger.lines) == cfg.episodes,
+            "R_T": ledger.R_T,
+            "V_T": ledger.V_T,
+            "oracle_robust_reward": oracle_R,
+            "b": b,
+            "task": cfg.task,
+            "algorithm": cfg.algorithm,
+            "regret_unknown": oracle_R is None or math.isnan(ledger.R_T),
+        }
+        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 

@@ -19,8 +19,11 @@ paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``) an
 {particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
-audited there (exact models); a cell whose ``summary.json`` already reports all its
-episodes is skipped, an unfinished one resumes.
+audited there (exact models). A cell is finished when its folder holds the complete,
+audited results of the cell's current config (the config hash in ``summary.json`` and
+``audit/constants.json``); an unfinished one resumes; a stale one (its folder holds
+another config, e.g. after the base file changed) is cleared and rerun, or refused with
+``keep_stale``. The sweep's figures draw its own cells only.
 ``backend="submitit"`` sends the same cells as a Slurm array (or, with ``cluster="local"``,
 runs them through submitit's local executor).
 """
@@ -30,16 +33,12 @@ from __future__ import annotations
 import itertools
 import json
 import multiprocessing as mp
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from gp_rhc.config import load_config
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from gp_rhc.config import RunConfig, load_config, read_toml
+from gp_rhc.integrity import LOCK_NAME, IntegrityError, config_hash
+from gp_rhc.runner import config_differences, read_run_config
 
 SWEEP_KEYS = (
     "base",
@@ -68,15 +67,36 @@ class Cell:
     def name(self) -> str:
         return Path(self.out).name
 
+    def config(self) -> RunConfig:
+        """The cell's validated run config."""
+        return load_config(self.base, **self.overrides)
+
 
 def read_sweep(path: str | Path) -> dict:
     """A sweep file's settings, with its keys checked (the grid is not built)."""
-    with open(path, "rb") as fh:
-        data = tomllib.load(fh)
+    data = read_toml(path, "sweep file")
     unknown = sorted(set(data) - set(SWEEP_KEYS))
     if unknown:
         raise ValueError(f"unknown sweep key(s) {unknown}; expected one of {list(SWEEP_KEYS)}")
     return data
+
+
+def _list_of(data: dict, key: str, kind, path: Path, default=None) -> list:
+    """The sweep key ``key`` as a non-empty list of distinct ``kind`` values."""
+    value = data.get(key, default)
+    names = {int: "integers", str: "strings"}
+    if (
+        not isinstance(value, list)
+        or not value
+        or not all(isinstance(v, kind) and not isinstance(v, bool) for v in value)
+    ):
+        raise ValueError(
+            f"sweep file {path}: key `{key}` must be a non-empty list of {names.get(kind, 'numbers')}, "
+            f"got {value!r}"
+        )
+    if len(set(value)) != len(value):
+        raise ValueError(f"sweep file {path}: key `{key}` repeats a value: {value!r}")
+    return value
 
 
 def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
@@ -88,8 +108,15 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
             raise ValueError(f"sweep file {path} is missing the key `{key}`")
     base = str((path.parent / data["base"]).resolve())
     cfg = load_config(base)
-    tasks = data.get("tasks", [cfg.task])
-    lams = data.get("lams", [cfg.lam])
+    seeds = _list_of(data, "seeds", int, path)
+    algorithms = _list_of(data, "algorithms", str, path)
+    tasks = _list_of(data, "tasks", str, path, [cfg.task])
+    lams = [float(x) for x in _list_of(data, "lams", (int, float), path, [cfg.lam])]
+    workers = data.get("workers", 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(
+            f"sweep file {path}: key `workers` must be an integer >= 1, got {workers!r}"
+        )
     if "audit" in data:
         from gp_rhc.audit import AuditOptions
 
@@ -102,9 +129,9 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
         raise ValueError("sweep key `variants` must be a table of tables of config overrides")
     cells = []
     for task, algorithm, lam, (variant, extra), seed in itertools.product(
-        tasks, data["algorithms"], lams, variants.items(), data["seeds"]
+        tasks, algorithms, lams, variants.items(), seeds
     ):
-        overrides = {"task": task, "algorithm": algorithm, "lam": float(lam), "seed": int(seed)}
+        overrides = {"task": task, "algorithm": algorithm, "lam": lam, "seed": seed}
         if variant:
             overrides.update(extra, label=f"{algorithm}, {variant}")
         load_config(base, **overrides)  # validate every cell before running any
@@ -139,29 +166,81 @@ def anchors_of(path: str | Path) -> dict:
     return out
 
 
+def cell_state(cell: Cell) -> str:
+    """Where a cell stands against the sweep's current config for it.
+
+    Returns:
+        ``"new"`` (no results yet), ``"finished"`` (every episode of this very config,
+        and, for an exact GP, its audit), ``"unfinished"`` (this config, not yet complete
+        or not audited: it continues) or ``"stale"`` (the folder holds another config, say
+        after the base file's ``b`` changed: its results are not this sweep's).
+    """
+    out = Path(cell.out)
+    if not out.is_dir() or not [p for p in out.iterdir() if p.name != LOCK_NAME]:
+        return "new"
+    cfg = cell.config()
+    try:
+        saved = read_run_config(out)
+    except IntegrityError:
+        return "stale"
+    if saved != json.loads(json.dumps(cfg.to_dict())):
+        return "stale"
+    run_hash = config_hash(cfg.to_dict())
+    summary = _read_json(out / "summary.json")
+    if summary.get("config_hash") != run_hash or not summary.get("complete"):
+        return "unfinished"
+    if cfg.model.kind == "exact":  # the audit of this config, over every episode
+        constants = _read_json(out / "audit" / "constants.json")
+        if constants.get("config_hash") != run_hash or constants.get("episodes") != cfg.episodes:
+            return "unfinished"
+    return "finished"
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def finished(cell: Cell) -> bool:
-    """True when the cell's summary reports every episode of its config and, for an exact
-    GP, its audit has been written."""
-    summary = Path(cell.out) / "summary.json"
-    if not summary.exists():
-        return False
-    cfg = load_config(cell.base, **cell.overrides)
-    audited = cfg.model.kind != "exact" or (Path(cell.out) / "audit" / "constants.json").exists()
-    return json.loads(summary.read_text()).get("episodes") == cfg.episodes and audited
+    """True when the cell's results are complete, audited and made with its current config."""
+    return cell_state(cell) == "finished"
 
 
-def run_cell(cell: Cell, audit: dict | None = None) -> dict:
+def run_cell(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> dict:
     """Run one cell (pure in its inputs: the config file, the overrides, the folder) and
-    audit it; ``audit`` holds :class:`~gp_rhc.audit.AuditOptions` fields."""
+    audit it; ``audit`` holds :class:`~gp_rhc.audit.AuditOptions` fields; ``overwrite``
+    clears a stale folder first."""
     from gp_rhc.audit import AuditOptions, audit_run
     from gp_rhc.runner import run
 
-    cfg = load_config(cell.base, **cell.overrides)
-    resume = (Path(cell.out) / "config.json").exists()
-    summary = run(cfg, cell.out, resume=resume)
+    cfg = cell.config()
+    summary = run(cfg, cell.out, overwrite=overwrite)
     if cfg.model.kind == "exact":  # audit in the worker: the figures need its constants
         audit_run(cell.out, AuditOptions(**(audit or {})))
-    return summary
+    return {**summary, "cell": cell.name}
+
+
+def _watch_parent(parent: int) -> None:
+    """End this worker as soon as the process that started it is gone (a killed sweep
+    must not leave workers writing into its folders)."""
+    import os
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(0.2)
+
+    threading.Thread(target=watch, daemon=True, name="watch-parent").start()
+
+
+def _worker_init(parent: int) -> None:
+    _one_thread()
+    _watch_parent(parent)
 
 
 def _one_thread() -> None:
@@ -170,47 +249,88 @@ def _one_thread() -> None:
     torch.set_num_threads(1)
 
 
-def run_cell_job(cell: Cell, audit: dict | None = None) -> dict:
+def run_cell_job(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> dict:
     """A cell in a worker process of its own: one torch thread."""
     _one_thread()
-    return run_cell(cell, audit)
+    return run_cell(cell, audit, overwrite)
+
+
+def _done_line(summary: dict, k: int, n: int) -> str:
+    return (
+        f"  [{k}/{n}] done: {summary['cell']}: R_T = {summary['R_T']:.4g}, "
+        f"V_T = {summary['V_T']:.4g}"
+    )
 
 
 def run_sweep(
-    path: str | Path, backend: str = "local", workers: int | None = None, cluster: str | None = None
+    path: str | Path,
+    backend: str = "local",
+    workers: int | None = None,
+    cluster: str | None = None,
+    keep_stale: bool = False,
 ) -> list[Cell]:
-    """Run every unfinished cell of a sweep; returns all its cells."""
-    import functools
+    """Run every cell of a sweep that is not finished; returns all its cells.
 
+    Args:
+        path: the sweep file.
+        backend: ``"local"`` (a process pool) or ``"submitit"``.
+        workers: local processes (the file's ``workers`` by default).
+        cluster: submitit's cluster (``"slurm"``, or ``"local"``).
+        keep_stale: refuse to run when a cell's folder holds results of another config,
+            instead of clearing and rerunning it.
+
+    Raises:
+        IntegrityError: ``keep_stale`` and some cells are stale (each is named).
+    """
+    import functools
+    import os
+
+    if backend not in ("local", "submitit"):
+        raise ValueError(f"`backend` must be 'local' or 'submitit', got {backend!r}")
     cells, data = load_sweep(path)
-    todo = [c for c in cells if not finished(c)]
-    job = functools.partial(run_cell, audit=data.get("audit"))
+    states = {c.out: cell_state(c) for c in cells}
+    stale = [c for c in cells if states[c.out] == "stale"]
+    for c in stale:
+        saved = _read_json(Path(c.out) / "config.json")
+        diff = "; ".join(config_differences(saved, c.config().to_dict())[:3]) or "unreadable"
+        print(f"  stale: {c.name} holds another config ({diff})", flush=True)
+    if stale and keep_stale:
+        raise IntegrityError(
+            f"{len(stale)} cell(s) hold results of another config (listed above); rerun "
+            "without --keep-stale to replace them, or move them away"
+        )
+    todo = [c for c in cells if states[c.out] != "finished"]
     print(
         f"sweep {path}: {len(cells)} cells, {len(cells) - len(todo)} finished, "
-        f"{len(todo)} to run ({backend})",
+        f"{len(todo)} to run ({len(stale)} stale) ({backend})",
         flush=True,
     )
+    audit = data.get("audit")
+    jobs = [(c, states[c.out] == "stale") for c in todo]
     if backend == "local":
         n = workers or int(data.get("workers", 1))
         if n <= 1 or len(todo) <= 1:
-            for cell in todo:
-                job(cell)
+            for k, (cell, overwrite) in enumerate(jobs, start=1):
+                print(_done_line(run_cell(cell, audit, overwrite), k, len(jobs)), flush=True)
         else:
-            with mp.get_context("spawn").Pool(min(n, len(todo)), _one_thread) as pool:
-                for summary in pool.imap_unordered(job, todo):
-                    print(
-                        f"  done: {summary['task']} {summary['algorithm']}: "
-                        f"R_T = {summary['R_T']:.4g}, V_T = {summary['V_T']:.4g}",
-                        flush=True,
-                    )
-    elif backend == "submitit":
+            job = functools.partial(_run_job, audit=audit)
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(min(n, len(todo)), _worker_init, (os.getpid(),)) as pool:
+                for k, summary in enumerate(pool.imap_unordered(job, jobs), start=1):
+                    print(_done_line(summary, k, len(jobs)), flush=True)
+    else:
         import submitit
 
         folder = Path(data["out"]) / "submitit"
         executor = submitit.AutoExecutor(folder=folder, cluster=cluster)
-        jobs = executor.map_array(run_cell_job, todo, [data.get("audit")] * len(todo))
-        for job in jobs:
-            job.result()
-    else:
-        raise ValueError(f"`backend` must be 'local' or 'submitit', got {backend!r}")
+        futures = executor.map_array(
+            run_cell_job, [c for c, _ in jobs], [audit] * len(jobs), [o for _, o in jobs]
+        )
+        for k, future in enumerate(futures, start=1):
+            print(_done_line(future.result(), k, len(jobs)), flush=True)
     return cells
+
+
+def _run_job(job: tuple, audit: dict | None) -> dict:
+    cell, overwrite = job
+    return run_cell(cell, audit, overwrite)

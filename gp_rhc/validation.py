@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import types
+import typing
 from collections.abc import Sequence
 
 import torch
@@ -106,3 +108,33 @@ def broadcast_batch(where: str, named: Sequence[tuple[str, torch.Tensor]]) -> to
 
 def _fmt(t: torch.Tensor) -> str:
     return "[" + ", ".join(f"{v:g}" for v in t.tolist()) + "]"
+
+
+def check_type(name: str, value, annotation):
+    """Return ``value`` if it fits the type ``annotation`` (int is accepted for float, and
+    a bool is never a number), else raise a ``TypeError`` that starts with ``name`` (say
+    "config key `lam`")."""
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(annotation)
+        for option in options:
+            try:
+                return check_type(name, value, option)
+            except TypeError:
+                pass
+        raise TypeError(f"{name} must be {annotation}, got {value!r}")
+    if annotation is type(None):
+        if value is None:
+            return None
+        raise TypeError(f"{name} must be None, got {value!r}")
+    if annotation is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    expected = origin or annotation
+    if expected is dict and isinstance(value, dict):
+        return dict(value)
+    if isinstance(value, bool) and expected is not bool:
+        raise TypeError(f"{name} must be {annotation.__name__}, got {value!r}")
+    if not isinstance(value, expected):
+        type_name = getattr(annotation, "__name__", str(annotation))
+        raise TypeError(f"{name} must be {type_name}, got {value!r}")
+    return value

@@ -107,7 +107,7 @@ def test_variants_merge_into_the_base_and_label_their_runs(tmp_path):
     expected = 0.0 if cfg.algorithm == "rh_ucrl" else cfg.episodes**0.25
     assert algo.lam == pytest.approx(expected)
     path.write_text(path.read_text() + "[variants.bad]\nlam_kappa = 0.7\n")
-    with pytest.raises(ValueError, match=r"`lam_kappa` must be in \(0, 1/2\)"):
+    with pytest.raises(ValueError, match=r"`lam_kappa` must be a finite number in \(0, 0.5\)"):
         load_sweep(path)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import typing
 
 from gp_rhc.envs.base import Lipschitz, Task, Trajectory
 from gp_rhc.envs.cartpole import CartPoleTask
@@ -10,6 +11,7 @@ from gp_rhc.envs.lane_merge import LaneMergeTask
 from gp_rhc.envs.linear import LinearTask, MisalignedTask
 from gp_rhc.envs.pendulum import PendulumTask
 from gp_rhc.envs.rkhs import RKHSWorldTask
+from gp_rhc.validation import check_type
 
 TASKS: dict[str, type[Task]] = {
     "rkhs": RKHSWorldTask,
@@ -32,6 +34,10 @@ def make(name: str, **overrides) -> Task:
         raise TypeError(
             f"task {name!r} has no parameter(s) {unknown}; its parameters are {allowed}"
         )
+    hints = typing.get_type_hints(cls.__init__)
+    for key, value in overrides.items():  # types first: "5" for an int is named, not multiplied
+        if key in hints:
+            check_type(f"task {name!r} option `{key}`", value, hints[key])
     return cls(**overrides)
 
 

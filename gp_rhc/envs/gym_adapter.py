@@ -3,7 +3,8 @@
 The action is the pair ``(a, abar)`` in ``spaces.Tuple((agent_box, adversary_box))``; the
 observation is the state; ``reward`` is r(s, a, abar) and ``info["utility"]`` is
 u(s, a, abar), both taken at the state before the step. Episodes are truncated after
-``task.horizon`` steps and never terminate. Noise and random starts use the env's own
+``task.horizon`` steps and never terminate; stepping a truncated episode is an error until
+``reset()``. Each action must have exactly its box's shape. Noise and random starts use the env's own
 ``np_random``, so ``reset(seed=...)`` makes an episode reproducible.
 """
 
@@ -45,6 +46,18 @@ class TaskEnv(gymnasium.Env):
     def _generator(self) -> torch.Generator:
         return torch.Generator().manual_seed(int(self.np_random.integers(2**62)))
 
+    @staticmethod
+    def _action(name: str, value, dim: int) -> torch.Tensor:
+        """One action of exactly the space's shape (dim,): a batch is an error, not a
+        batched state."""
+        x = np.asarray(value, dtype=np.float64)
+        if x.shape != (dim,):
+            raise ValueError(
+                f"`{name}` must have shape ({dim},), the action space's shape, got {x.shape}"
+                + (" (a batch of actions: step one environment per action)" if x.ndim > 1 else "")
+            )
+        return torch.as_tensor(x)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._state = self.task.initial_state(1, self._generator())[0]
@@ -58,9 +71,14 @@ class TaskEnv(gymnasium.Env):
             a_np, abar_np = action
         except (TypeError, ValueError):
             raise ValueError("`action` must be a pair (agent_action, adversary_action)") from None
+        if self._h >= self.task.horizon:
+            raise RuntimeError(
+                f"the episode ended (truncated after H = {self.task.horizon} steps); call "
+                "reset() before step()"
+            )
         s = self._state
-        a = torch.as_tensor(np.asarray(a_np, dtype=np.float64))
-        abar = torch.as_tensor(np.asarray(abar_np, dtype=np.float64))
+        a = self._action("agent_action", a_np, self.task.action_dim)
+        abar = self._action("adversary_action", abar_np, self.task.adversary_dim)
         reward = float(self.task.reward(s, a, abar))
         utility = float(self.task.utility(s, a, abar))
         self._state = self.task.step(s, a, abar, self._generator())
