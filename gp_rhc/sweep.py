@@ -91,8 +91,8 @@ def _list_of(data: dict, key: str, kind, path: Path, default=None) -> list:
         or not all(isinstance(v, kind) and not isinstance(v, bool) for v in value)
     ):
         raise ValueError(
-            f"sweep file {path}: key `{key}` must be a non-empty list of {names.get(kind, 'numbers')}, "
-            f"got {value!r}"
+            f"sweep file {path}: key `{key}` must be a non-empty list of "
+            f"{names.get(kind, 'numbers')}, got {value!r}"
         )
     if len(set(value)) != len(value):
         raise ValueError(f"sweep file {path}: key `{key}` repeats a value: {value!r}")

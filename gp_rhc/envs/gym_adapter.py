@@ -4,8 +4,8 @@ The action is the pair ``(a, abar)`` in ``spaces.Tuple((agent_box, adversary_box
 observation is the state; ``reward`` is r(s, a, abar) and ``info["utility"]`` is
 u(s, a, abar), both taken at the state before the step. Episodes are truncated after
 ``task.horizon`` steps and never terminate; stepping a truncated episode is an error until
-``reset()``. Each action must have exactly its box's shape. Noise and random starts use the env's own
-``np_random``, so ``reset(seed=...)`` makes an episode reproducible.
+``reset()``. Each action must have exactly its box's shape. Noise and random starts use
+the env's own ``np_random``, so ``reset(seed=...)`` makes an episode reproducible.
 """
 
 from __future__ import annotations
