@@ -16,8 +16,7 @@ import pytest
 import torch
 
 from gp_rhc.cli import main
-from gp_rhc.config import ALGORITHMS
-from gp_rhc.config import load_config
+from gp_rhc.config import ALGORITHMS, load_config
 from gp_rhc.integrity import FolderLock, IntegrityError
 from gp_rhc.metrics import Ledger
 from gp_rhc.runner import run
@@ -395,9 +394,8 @@ def test_torch_records_carry_the_config_hash(done):
 
 
 def test_folder_lock_is_exclusive_within_a_process(tmp_path):
-    with FolderLock(tmp_path):
-        with pytest.raises(IntegrityError, match="in use by pid"):
-            FolderLock(tmp_path).acquire()
+    with FolderLock(tmp_path), pytest.raises(IntegrityError, match="in use by pid"):
+        FolderLock(tmp_path).acquire()
     with FolderLock(tmp_path):
         pass
 
