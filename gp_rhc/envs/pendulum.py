@@ -18,7 +18,7 @@ Variants:
   overrides it: (0, 0) is the balancing task), H = 100,
   utility = sigmoid((cos th - 0.7) / 0.05), the paper's "height above 0.7" made Lipschitz.
 - ``paper_code``: the setting of the paper's published code (see
-  ``../shared/anchors/seed-code-results/README.md``): random start as Gymnasium draws it
+  ``experiments/anchors/README.md``): random start as Gymnasium draws it
   (th ~ U[-pi, pi], thdot ~ U[-1, 1]), H = 200, no process noise, per-step cost
   1[|wrap(th)| > 0.5] (utility 1 - cost, not Lipschitz) with budget 60, so b = 140.
   Its logged reward 20 * sum(-c / 50) and cost are recovered by :meth:`logged_reward` and

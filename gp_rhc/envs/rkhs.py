@@ -39,6 +39,8 @@ class RKHSWorldTask(Task):
         b: float | None = None,
         reward_width: float = 0.5,
         utility_width: float = 0.5,
+        goal: float = 0.5,
+        hazard: float = -0.5,
     ) -> None:
         self.seed = require_int("seed", seed, minimum=0)
         p = require_int("state_dim", state_dim)
@@ -71,8 +73,12 @@ class RKHSWorldTask(Task):
         alpha = torch.randn(m, p, generator=g, dtype=torch.float64)
         norms = torch.einsum("ij,ik,kj->j", alpha, K_c, alpha).sqrt()
         self.alpha = alpha * (self.B / norms)
-        self.goal = torch.full((p,), 0.5, dtype=torch.float64)
-        self.hazard = torch.full((p,), -0.5, dtype=torch.float64)
+        # the goal (reward bump) and the hazard (utility dip), the same in every coordinate;
+        # a hazard beside the goal makes the constraint bind (theory/README.md)
+        goal = require_float("goal", goal, low=-1.0, high=1.0)
+        hazard = require_float("hazard", hazard, low=-1.0, high=1.0)
+        self.goal = torch.full((p,), goal, dtype=torch.float64)
+        self.hazard = torch.full((p,), hazard, dtype=torch.float64)
         # |D_u g_j(x)| = |<g_j, D_u k(x, .)>| <= B ||D_u k(x, .)||_k = B sqrt(outputscale) / l
         # for a unit direction u; the Frobenius norm bounds the Jacobian of g.
         grad_g = math.sqrt(p) * self.B * math.sqrt(self.outputscale) / self.lengthscale

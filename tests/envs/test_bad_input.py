@@ -94,7 +94,6 @@ def test_unknown_override():
     [
         ("pendulum", {"variant": "paper"}, "`variant` must be one of"),
         ("pendulum", {"horizon": 0}, "`horizon` must be an integer >= 1, got 0"),
-        ("linear", {"horizon": 2.5}, "`horizon` must be an integer"),
         ("cartpole", {"noise_std": -0.1}, "`noise_std` must be a finite number in"),
         ("linear", {"noise_std": math.nan}, "`noise_std` must be a finite number"),
         ("linear", {"b": 31.0}, r"`b` must be a finite number in \[0.0, 30.0\]"),
@@ -108,6 +107,13 @@ def test_unknown_override():
 def test_bad_overrides(name, kw, message):
     with pytest.raises(ValueError, match=message):
         make(name, **kw)
+
+
+@pytest.mark.parametrize(("kw", "got"), [({"horizon": 2.5}, "2.5"), ({"horizon": "5"}, "'5'")])
+def test_override_types_are_checked_before_use(kw, got):
+    # a string horizon used to reach `0.5 * horizon`: "can't multiply sequence by non-int"
+    with pytest.raises(TypeError, match=f"task 'linear' option `horizon` must be int, got {got}"):
+        make("linear", **kw)
 
 
 def test_empty_batches_are_fine(pend):
