@@ -12,6 +12,7 @@ parameter grid at once and solves both minima and the constrained maximum exactl
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from dataclasses import dataclass
@@ -26,13 +27,32 @@ from gp_rhc.validation import require_int
 
 @dataclass
 class Oracle:
-    """pi* with its robust reward and utility (best responses) and a feasibility flag."""
+    """pi* with its robust reward and utility (best responses) and a feasibility flag.
+
+    Attributes:
+        policy: pi* itself.
+        robust_reward: min_pibar J_r(f, pi*, .) by best responses (an estimate with its
+            standard error over the common noise).
+        robust_utility: min_pibar J_u(f, pi*, .), its own minimiser.
+        feasible: robust_utility >= b (up to the tolerance). When False, pi* is the least
+            infeasible candidate and regret is measured against it: say so.
+        b: the threshold.
+        source: where pi* came from: "gradient" (the two-time-scale solve) or "grid"
+            (the exact parameter-grid solution, refined locally).
+        unconstrained_reward: the largest robust reward of any scored candidate, feasible
+            or not: a lower bound on max_pi min_pibar J_r. Far above ``robust_reward``
+            means the constraint binds.
+        candidates: how many candidates were scored.
+    """
 
     policy: BoxPolicy
     robust_reward: Estimate
     robust_utility: Estimate
     feasible: bool
     b: float
+    source: str = "gradient"
+    unconstrained_reward: float = math.nan
+    candidates: int = 1
 
 
 def oracle_pi_star(
@@ -50,21 +70,28 @@ def oracle_pi_star(
     lr: float = 0.1,
     tolerance: float = 1e-6,
     generator: torch.Generator | None = None,
+    grid_points: int = 17,
 ) -> Oracle:
     """The oracle pi* for eqn:opt in the class of ``policy`` on the true f.
 
     ``restarts`` agents (``policy`` itself and random N(0, spread^2) draws), each with its
-    own pibar_r and pibar_u, play in one batched rollout: every agent ascends its own
-    J_r(pi, pibar_r) - penalty [b - J_u(pi, pibar_u)]_+ one step after ``inner`` steps of
-    its adversaries (pibar_r descending J_r, pibar_u descending J_u). Every candidate is
-    then scored by best responses with restarts: the feasible one (robust J_u >= b -
+    own pibar_r and pibar_u (started wide, N(0, spread^2)), play in one batched rollout:
+    every agent ascends its own J_r(pi, pibar_r) - penalty [b - J_u(pi, pibar_u)]_+ one step
+    after ``inner`` steps of its adversaries (pibar_r descending J_r, pibar_u descending
+    J_u). Where both classes are affine with at most 2 parameters and ``grid_points > 0``,
+    the exact grid solution (:func:`grid_candidates`: ``grid_points`` values per
+    parameter on [-4, 4], refined locally) adds its best candidates, and the best
+    responses also start from each candidate's best grid adversary. Every candidate is then
+    scored by best responses
+    with restarts and saturated-corner starts: the feasible one (robust J_u >= b -
     tolerance) of largest robust reward wins, else the least infeasible.
     """
     check_program(task, penalty, b)
     gen = generator or torch.Generator().manual_seed(0)
     K = require_int("restarts", restarts)
     agents = Population(policy, K, gen, spread)
-    adv_r, adv_u = Population(adversary, K), Population(adversary, K)
+    adv_r = Population(adversary, K, gen, spread, keep=0)
+    adv_u = Population(adversary, K, gen, spread, keep=0)
     batch = noise.stacked(2 * K)  # rollouts 0..K-1: agent k vs adv_r[k]; K..2K-1: vs adv_u[k]
 
     def adversaries(s: torch.Tensor) -> torch.Tensor:
@@ -86,15 +113,101 @@ def oracle_pi_star(
         for _ in range(inner):
             play_round(adversary_players, objectives())
         play_round(agent_players, objectives())
-    kw = dict(restarts=br_restarts, generator=gen)
-    R, _ = best_responses(task, agents, adversary, "J_r", noise, **kw)
-    U, _ = best_responses(task, agents, adversary, "J_u", noise, **kw)
+    members = [agents.member(k) for k in range(K)]
+    sources = ["gradient"] * K
+    if grid_points and grid_applies(policy, adversary):
+        extra = grid_candidates(task, policy, adversary, b, noise, grid_points)
+        members += [_with_vector(policy, th) for th in extra]
+        sources += ["grid"] * len(extra)
+    return score_candidates(
+        task, members, adversary, b, noise, sources, br_restarts, gen, tolerance, grid_points
+    )
+
+
+def _with_vector(policy: BoxPolicy, theta: torch.Tensor) -> BoxPolicy:
+    out = copy.deepcopy(policy)
+    out.set_vector(theta)
+    return out
+
+
+def score_candidates(
+    task,
+    candidates: list[BoxPolicy],
+    adversary: BoxPolicy,
+    b: float,
+    noise: CommonNoise,
+    sources: list[str] | None = None,
+    br_restarts: int = 6,
+    generator: torch.Generator | None = None,
+    tolerance: float = 1e-6,
+    grid_points: int = 0,
+) -> Oracle:
+    """Score every candidate agent by best responses (J_r and J_u, one batch each) and
+    return the best as an :class:`Oracle`: the feasible one of largest robust reward, else
+    the least infeasible. ``sources`` names where each candidate came from."""
+    pop = Population(candidates[0], len(candidates))
+    if pop.members is None:
+        with torch.no_grad():
+            pop.theta.copy_(torch.stack([c.vector() for c in candidates]))
+    else:
+        for member, cand in zip(pop.members, candidates, strict=True):
+            member.load_state_dict(cand.state_dict())
+    kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points)
+    R, _ = best_responses(task, pop, adversary, "J_r", noise, **kw)
+    U, _ = best_responses(task, pop, adversary, "J_u", noise, **kw)
+    sources = sources or ["given"] * len(candidates)
     best: Oracle | None = None
-    for k in range(K):
-        cand = Oracle(agents.member(k), R[k], U[k], float(U[k].value) >= b - tolerance, b)
-        if best is None or _better(cand, best):
-            best = cand
+    for k, cand in enumerate(candidates):
+        feasible = float(U[k].value) >= b - tolerance
+        o = Oracle(copy.deepcopy(cand), R[k], U[k], feasible, b, sources[k])
+        if best is None or _better(o, best):
+            best = o
+    best.unconstrained_reward = max(float(r.value) for r in R)
+    best.candidates = len(candidates)
     return best
+
+
+def grid_applies(policy: BoxPolicy, adversary: BoxPolicy) -> bool:
+    """True when both classes are affine with at most 2 parameters (the exact grid)."""
+    return all(isinstance(p, AffinePolicy) and p.vector().numel() <= 2 for p in (policy, adversary))
+
+
+def grid_candidates(
+    task,
+    policy: AffinePolicy,
+    adversary: AffinePolicy,
+    b: float,
+    noise: CommonNoise,
+    points: int = 17,
+    top: int = 4,
+    fine_points: int = 9,
+) -> list[torch.Tensor]:
+    """The best agent parameters of the exact grid solution of eqn:opt, refined locally.
+
+    A grid of ``points`` values per parameter on [-4, 4] for both players; both inner
+    minima and the constrained maximum are solved exactly on it (:class:`GridSolution`).
+    Around its pi*, a second grid of ``fine_points`` values per parameter spans one coarse
+    step either side.
+    Returns the ``top`` agents of each grid (feasible ones by robust reward first, then
+    the rest by robust utility), [P] each: candidates for :func:`score_candidates`, whose
+    best responses can only lower the grid's inner minima.
+    """
+    values = torch.linspace(-4.0, 4.0, points, dtype=torch.float64)
+    adv_thetas = parameter_grid(adversary, values)
+    coarse = grid_solution(
+        task, policy, adversary, parameter_grid(policy, values), adv_thetas, noise
+    )
+    i, *_ = coarse.oracle(b)
+    step = float(values[1] - values[0])
+    local = torch.linspace(-step, step, fine_points, dtype=torch.float64)
+    fine_thetas = coarse.agent_thetas[i] + parameter_grid(policy, local)
+    fine = grid_solution(task, policy, adversary, fine_thetas, adv_thetas, noise)
+    out = []
+    for g in (coarse, fine):
+        feasible = g.robust_utility >= b
+        score = torch.where(feasible, g.robust_reward + 1e6, g.robust_utility)
+        out += [g.agent_thetas[j] for j in score.argsort(descending=True)[:top].tolist()]
+    return out
 
 
 def _better(a: Oracle, b: Oracle) -> bool:
@@ -150,20 +263,35 @@ def grid_solution(
     agent_thetas: torch.Tensor,
     adversary_thetas: torch.Tensor,
     noise: CommonNoise,
+    chunk: int = 5000,
 ) -> GridSolution:
-    """J_r and J_u on the true f for every (agent, adversary) parameter pair, in one batch."""
+    """J_r and J_u on the true f for every (agent, adversary) parameter pair.
+
+    Args:
+        agent_thetas: [Ka, Pa] agent parameters; adversary_thetas: [Kb, Pb].
+        noise: the common noise (n sequences), the same for every pair.
+        chunk: pairs per batched rollout (smaller batches stay in cache: about 2x faster
+            than one batch of 83,521 pairs).
+
+    Returns:
+        The :class:`GridSolution` with J_r, J_u [Ka, Kb] (means over the noise).
+    """
     Ka, Kb = len(agent_thetas), len(adversary_thetas)
-    th_a = agent_thetas.repeat_interleave(Kb, 0)  # [Ka*Kb, Pa]
-    th_b = adversary_thetas.repeat(Ka, 1)
-    batch = noise.stacked(Ka * Kb)
-    with torch.no_grad():
-        J_r, J_u = rollout_sums(
-            task,
-            lambda s: policy.evaluate(th_a, s),
-            lambda s: adversary.evaluate(th_b, s),
-            true_step(task, batch),
-            batch,
-        )
-    return GridSolution(
-        agent_thetas, adversary_thetas, J_r.mean(-1).reshape(Ka, Kb), J_u.mean(-1).reshape(Ka, Kb)
-    )
+    step = max(1, chunk // Kb)  # agents per batch
+    J_r, J_u = [], []
+    for lo in range(0, Ka, step):
+        part = agent_thetas[lo : lo + step]
+        th_a = part.repeat_interleave(Kb, 0)  # [k*Kb, Pa]
+        th_b = adversary_thetas.repeat(len(part), 1)
+        batch = noise.stacked(len(th_a))
+        with torch.no_grad():
+            r, u = rollout_sums(
+                task,
+                lambda s, th=th_a: policy.evaluate(th, s),
+                lambda s, th=th_b: adversary.evaluate(th, s),
+                true_step(task, batch),
+                batch,
+            )
+        J_r.append(r.mean(-1).reshape(len(part), Kb))
+        J_u.append(u.mean(-1).reshape(len(part), Kb))
+    return GridSolution(agent_thetas, adversary_thetas, torch.cat(J_r), torch.cat(J_u))

@@ -95,6 +95,18 @@ class AffinePolicy(BoxPolicy):
         """||diag(half) W||_2: tanh' <= 1."""
         return self._scaled_norm(self.W) if self.W.numel() else 0.0
 
+    def corner_vectors(self, level: float = 3.0) -> torch.Tensor:
+        """Parameters of the constant policies at the box's corners, [2^q, P]: W = 0 and
+        c = +-level per output (tanh(3) = 0.995 of the half-width). Saturated corners are
+        where bang-bang best responses live; starting a search there finds them."""
+        q, P = self.output_dim, self.vector().numel()
+        signs = torch.tensor(
+            [[(k >> j) & 1 for j in range(q)] for k in range(2**q)], dtype=torch.float64
+        )
+        out = torch.zeros(2**q, P, dtype=torch.float64)
+        out[:, P - q :] = level * (2 * signs - 1)
+        return out
+
     def evaluate(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """The policy at K parameter vectors at once: theta [K, P] (layout of
         :meth:`vector`), x [K, ..., d] -> [K, ..., q]. For grid searches."""

@@ -401,25 +401,42 @@ def best_responses(
     restarts: int = 6,
     spread: float = 3.0,
     generator: torch.Generator | None = None,
+    corners: bool = True,
+    grid_points: int = 0,
 ) -> tuple[list[Estimate], list[BoxPolicy]]:
     """min_pibar J_g(f, pi_k, pibar) on the TRUE dynamics for each member pi_k of a
     :class:`~gp_rhc.policies.Population`, g in {"J_r", "J_u"}, all in one batched rollout.
 
-    Each member gets ``restarts`` adversaries: one from ``adversary``'s parameters and
-    the rest drawn N(0, spread^2) (wide, so saturated corners of the box are reached: J_g
-    is often multi-modal in the adversary); gradient descent on all of them, then the
-    best per member. Returns the estimates over the common noise and the adversaries.
+    Each member gets ``restarts`` adversaries, one from ``adversary``'s parameters and
+    the rest drawn N(0, spread^2), plus (for an affine adversary, ``corners=True``) one at
+    each saturated corner of the box, where bang-bang best responses live (J_g is often
+    multi-modal in the adversary), plus with ``grid_points > 0`` (an affine adversary of
+    at most 2 parameters) one at each member's best adversary on a grid of that many
+    values per parameter on [-4, 4], so the answer is never above the grid's minimum;
+    gradient descent on all of them, then the best per member. Returns the estimates over
+    the common noise and the adversaries.
     """
     from gp_rhc.hallucination import rollout_sums, true_step
-    from gp_rhc.policies import Population
+    from gp_rhc.policies import AffinePolicy, Population
 
     if objective not in ("J_r", "J_u"):
         raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
     gen = generator or torch.Generator().manual_seed(0)
     K, R = policies.K, require_int("restarts", restarts)
-    advs = Population(adversary, K * R, gen, spread, keep=K)  # member r*K + k faces pi_k
-    batch = noise.stacked(K * R)
     index = 0 if objective == "J_r" else 1
+    affine = isinstance(adversary, AffinePolicy)
+    starts = []  # [K, P] each: one extra restart per entry
+    if corners and affine:
+        starts += [c.expand(K, -1) for c in adversary.corner_vectors()]
+    if grid_points and affine and adversary.vector().numel() <= 2:
+        starts.append(_grid_argmin(task, policies, adversary, index, noise, grid_points))
+    R_rand = R
+    R = R + len(starts)
+    advs = Population(adversary, K * R, gen, spread, keep=K)  # member r*K + k faces pi_k
+    with torch.no_grad():
+        for j, start in enumerate(starts):
+            advs.theta[(R_rand + j) * K : (R_rand + j + 1) * K] = start
+    batch = noise.stacked(K * R)
 
     def samples() -> torch.Tensor:  # [K * R, n]
         return rollout_sums(task, policies, advs, true_step(task, batch), batch)[index]
@@ -436,6 +453,27 @@ def best_responses(
     best = J.mean(-1).reshape(R, K).argmin(0)  # [K]: the restart r of each member
     js = [int(r) * K + k for k, r in enumerate(best.tolist())]
     return [Estimate.of(J[j]) for j in js], [advs.member(j) for j in js]
+
+
+def _grid_argmin(task, policies, adversary, index: int, noise, points: int) -> torch.Tensor:
+    """Each member's best adversary parameters on a grid of ``points`` values per
+    parameter on [-4, 4] (exhaustive, one batched rollout), [K, P]."""
+    import itertools
+
+    from gp_rhc.hallucination import rollout_sums, true_step
+
+    values = torch.linspace(-4.0, 4.0, points, dtype=torch.float64).tolist()
+    P = adversary.vector().numel()
+    grid = torch.tensor(list(itertools.product(values, repeat=P)), dtype=torch.float64)
+    K, G = policies.K, len(grid)
+    thetas = grid.repeat_interleave(K, 0)  # rollout g*K + k: member k against grid point g
+    batch = noise.stacked(K * G)
+    with torch.no_grad():
+        J = rollout_sums(
+            task, policies, lambda s: adversary.evaluate(thetas, s), true_step(task, batch), batch
+        )[index]
+    best = J.mean(-1).reshape(G, K).argmin(0)  # [K]
+    return grid[best]
 
 
 def best_response(
