@@ -127,6 +127,9 @@ class LedgerConfig:
     oracle: bool = setting(True, doc="compute pi* (regret is unknown without it)")
     oracle_iters: int = setting(100, 1, 10**6, doc="oracle gradient steps")
     oracle_restarts: int = setting(8, 1, 1000, doc="oracle starts")
+    grid_points: int = setting(
+        17, 0, 65, doc="exact grids (oracle, best-response starts) of <= 2-parameter classes; 0 off"
+    )
 
 
 @dataclass(frozen=True)

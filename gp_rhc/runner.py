@@ -17,6 +17,7 @@ config: the run continues where its checkpoint left it), or foreign (refused unl
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -59,14 +60,23 @@ def generator(seed: int, stream: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(state % (2**63)))
 
 
-def oracle_value(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> float | None:
-    """Robust reward of pi* (eqn:opt) in the agent's policy class, cached in ``oracle.pt``
-    (with the run's config hash: a cached oracle of another config is refused)."""
+def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> dict | None:
+    """pi* of eqn:opt in the agent's policy class, solved once and cached in ``oracle.pt``
+    (with the run's config hash: a cached oracle of another config is refused).
+
+    Returns:
+        None without an oracle (``ledger.oracle = false``: regret is unknown), else a dict:
+        ``robust_reward``, ``robust_utility`` (best responses on the oracle's own noise),
+        ``feasible`` (robust utility >= b; when False pi* is the least infeasible policy
+        and regret is measured against it), ``source`` ("gradient" or "grid"),
+        ``unconstrained_reward`` (the best robust reward of any candidate, feasible or
+        not), ``candidates`` and ``policy`` (its state dict).
+    """
     if not cfg.ledger.oracle:
         return None
     path = out / "oracle.pt"
     if path.exists():
-        return load_artifact(path, "the cached oracle", run_hash)["robust_reward"]
+        return load_artifact(path, "the cached oracle", run_hash)
     gen = generator(cfg.seed, ORACLE_SEED)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     o = oracle_pi_star(
@@ -79,44 +89,95 @@ def oracle_value(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> fl
         restarts=cfg.ledger.oracle_restarts,
         br_restarts=cfg.ledger.br_restarts,
         generator=gen,
+        grid_points=cfg.ledger.grid_points,
     )
     record = {
         "config_hash": run_hash,
         "robust_reward": float(o.robust_reward.value),
         "robust_utility": float(o.robust_utility.value),
         "feasible": o.feasible,
+        "b": b,
+        "source": o.source,
+        "unconstrained_reward": o.unconstrained_reward,
+        "candidates": o.candidates,
         "policy": o.policy.state_dict(),
     }
     atomic_save(record, path)
-    return record["robust_reward"]
+    return record
+
+
+def robust_values(task, policy, start, noise: CommonNoise, cfg: RunConfig, state) -> tuple:
+    """min_pibar J_r(f, policy, .) and min_pibar J_u(f, policy, .): the ledger's one
+    evaluation protocol, used alike for pi_t and pi* (same noise, same best-response
+    budget, the same restart draws from the generator state ``state``; restarts from
+    ``start``, random draws, the box's saturated corners and the grid argmin).
+
+    Returns:
+        Two :class:`~gp_rhc.hallucination.Estimate` over the noise.
+    """
+    L = cfg.ledger
+    out = []
+    for objective in ("J_r", "J_u"):
+        gen = torch.Generator()
+        gen.set_state(state)
+        kw = dict(iters=L.br_iters, restarts=L.br_restarts, generator=gen)
+        est, _ = best_response(
+            task, policy, start, objective, noise, grid_points=L.grid_points, **kw
+        )
+        out.append(est)
+    return tuple(out)
+
+
+FEASIBILITY_TOLERANCE = 1e-6  # robust J_u >= b - tolerance counts as feasible
+
+
+def regret_cause(regret: float, robust_J_u: float, b: float) -> str:
+    """Why an episode's regret is negative: the played policy is robustly infeasible (it
+    may legitimately beat a feasible pi*), or the oracle was beaten (a defect of the
+    comparator); "" when the regret is >= 0 or unknown."""
+    if not regret < 0:
+        return ""
+    return "played infeasible" if robust_J_u < b - FEASIBILITY_TOLERANCE else "oracle beaten"
 
 
 def evaluate_episode(
-    task, algo, traj, b: float, oracle_R: float | None, cfg: RunConfig, gen: torch.Generator
+    task, algo, traj, b: float, comparator, cfg: RunConfig, gen: torch.Generator
 ) -> dict:
-    """Ground truth for the pair played in this episode, on the true f."""
-    L = cfg.ledger
-    noise = CommonNoise.draw(task, L.eval_particles, gen)
+    """Ground truth for the pair played in this episode, on the true f, with the
+    comparator (pi*, or a played policy that beat it) scored by the same protocol."""
+    noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     with torch.no_grad():
         J_r, J_u = true_J(task, algo.policy, algo.adversary, noise)
-    kw = dict(iters=L.br_iters, restarts=L.br_restarts, generator=gen)
-    robust_r, _ = best_response(task, algo.policy, algo.adversary, "J_r", noise, **kw)
-    robust_u, _ = best_response(task, algo.policy, algo.adversary, "J_u", noise, **kw)
+    state = gen.get_state()
+    robust_r, robust_u = robust_values(task, algo.policy, algo.adversary, noise, cfg, state)
     Z = traj.inputs.reshape(-1, algo.model.input_dim)
     with torch.no_grad():  # the model before this episode's data: sigma_{t-1}
         mu, sigma = algo.model.predict(Z)
     F = task.dynamics(*task.split(Z)) - Z[:, : task.state_dim]
     J_r_v, J_u_v = float(J_r.value), float(J_u.value)
+    R, U = float(robust_r.value), float(robust_u.value)
+    star = {"oracle_J_r": math.nan, "oracle_J_u": math.nan, "oracle_feasible": ""}
+    if comparator is not None:
+        sr, su = robust_values(task, comparator.policy, algo.adversary, noise, cfg, state)
+        star = {
+            "oracle_J_r": float(sr.value),
+            "oracle_J_u": float(su.value),
+            "oracle_feasible": float(su.value) >= b - FEASIBILITY_TOLERANCE,
+        }
+    regret = instantaneous_regret(None if comparator is None else star["oracle_J_r"], R)
     return {
         "J_r": J_r_v,
         "J_r_se": J_r.se,
         "J_u": J_u_v,
         "J_u_se": J_u.se,
-        "robust_J_r": float(robust_r.value),
-        "robust_J_u": float(robust_u.value),
-        "regret": instantaneous_regret(oracle_R, float(robust_r.value)),
+        "robust_J_r": R,
+        "robust_J_u": U,
+        **star,
+        "comparator": "" if comparator is None else comparator.source,
+        "regret": regret,
+        "regret_cause": regret_cause(regret, U, b),
         "violation": violation(b, J_u_v),
-        "robust_violation": violation(b, float(robust_u.value)),
+        "robust_violation": violation(b, U),
         "Gamma_increment": float(gamma_paper_increment(sigma)),
         # sum_h ||sigma_{t-1}(z_{h,t})||_2 along the played episode (lem:opt_pes_rew_util)
         "sigma_sum": float(sigma.norm(dim=-1).sum()),
@@ -127,6 +188,24 @@ def evaluate_episode(
         "coverage": coverage(F, mu, sigma, algo.beta)["joint"] if algo.beta > 0 else math.nan,
         "beta": algo.beta,
     }
+
+
+@dataclass
+class Comparator:
+    """The policy regret is measured against: pi* from ``oracle.pt``, replaced by a played
+    policy that beat it while robustly feasible ("best known"), with where it came from."""
+
+    policy: object
+    source: str
+
+
+def initial_comparator(task, cfg: RunConfig, record: dict | None) -> Comparator | None:
+    """pi* of the oracle record as the first comparator (None without an oracle)."""
+    if record is None:
+        return None
+    policy = agent_policy(task, cfg.planner.policy)
+    policy.load_state_dict(record["policy"])
+    return Comparator(policy, f"oracle ({record['source']})")
 
 
 def save_played(algo, episode: int, out: Path, run_hash: str) -> None:
@@ -210,12 +289,14 @@ def read_run_config(out: Path) -> dict:
 @dataclass
 class Start:
     """Where a run (re)starts: the episodes done, the checkpointed algorithm (None for a
-    fresh start), the ledger rows the checkpoint covers and their running totals."""
+    fresh start), the ledger rows the checkpoint covers, their running totals and the
+    comparator in force (None: pi* from ``oracle.pt``)."""
 
     episode: int = 0
     algorithm: object | None = None
     lines: list[str] = field(default_factory=list)
     totals: dict = field(default_factory=dict)
+    comparator: Comparator | None = None
 
 
 def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrite: bool) -> Start:
@@ -267,7 +348,9 @@ def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrit
     lines, note = verify_rows(out / "episodes.csv", state["ledger_lines"])
     if note:
         print(f"resume {out}: {note}", flush=True)
-    return Start(state["episode"], state["algorithm"], lines, state["totals"])
+    return Start(
+        state["episode"], state["algorithm"], lines, state["totals"], state.get("comparator")
+    )
 
 
 def run(
@@ -304,13 +387,22 @@ def run(
         start = open_folder(out, cfg, run_hash, resume, overwrite)
         algo = start.algorithm or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
         ledger = Ledger(out / "episodes.csv", start.lines, start.totals)
-        oracle_R = oracle_value(task, cfg, b, out, run_hash)
+        oracle = oracle_record(task, cfg, b, out, run_hash)
+        comparator = start.comparator or initial_comparator(task, cfg, oracle)
         for t in range(start.episode, cfg.episodes):
             t0 = time.perf_counter()
             gen = generator(cfg.seed, t)
             with torch.no_grad():
                 traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
-            row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, oracle_R, cfg, gen)}
+            row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, comparator, cfg, gen)}
+            if row["regret_cause"] == "oracle beaten":  # best known: the played policy
+                print(
+                    f"{out}: episode {t + 1}: the played policy beat the comparator "
+                    f"({comparator.source}) while robustly feasible (regret "
+                    f"{row['regret']:.4g}); it is the comparator from episode {t + 2} on",
+                    flush=True,
+                )
+                comparator = Comparator(copy.deepcopy(algo.policy), f"played, episode {t + 1}")
             save_played(algo, t + 1, out, run_hash)
             algo.observe(traj)
             row["info_gain"] = float(algo.model.information_gain.sum())
@@ -325,6 +417,7 @@ def run(
                 "ledger_checksum": ledger.checksum,
                 "totals": ledger.totals,
                 "algorithm": algo,
+                "comparator": comparator,
             }
             atomic_save(checkpoint, out / "checkpoint.pt")
             if progress:
@@ -335,14 +428,48 @@ def run(
             "complete": len(ledger.lines) == cfg.episodes,
             "R_T": ledger.R_T,
             "V_T": ledger.V_T,
-            "oracle_robust_reward": oracle_R,
             "b": b,
+            **oracle_summary(oracle),
+            **regret_causes(ledger.path),
             "task": cfg.task,
             "algorithm": cfg.algorithm,
-            "regret_unknown": oracle_R is None or math.isnan(ledger.R_T),
+            "lam": algo.lam,
+            "regret_unknown": oracle is None or math.isnan(ledger.R_T),
         }
         atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     return summary
+
+
+def oracle_summary(record: dict | None) -> dict:
+    """The oracle's facts for ``summary.json``: its robust reward and utility, feasibility
+    and margin against b, where it came from, and how far the constraint binds."""
+    if record is None:
+        return {"oracle_robust_reward": None, "oracle_feasible": None}
+    R, U, b = record["robust_reward"], record["robust_utility"], record["b"]
+    free = record["unconstrained_reward"]
+    return {
+        "oracle_robust_reward": R,
+        "oracle_robust_utility": U,
+        "oracle_feasible": record["feasible"],
+        "oracle_margin": U - b,
+        "oracle_source": record["source"],
+        "unconstrained_robust_reward": free,
+        # (max_pi robust J_r - robust J_r of pi*) / max_pi robust J_r: > 0 where b binds
+        "binding_gap": (free - R) / abs(free) if free and math.isfinite(free) else math.nan,
+    }
+
+
+def regret_causes(path: Path) -> dict:
+    """Episodes of negative regret in ``episodes.csv``, by cause (see :func:`regret_cause`)."""
+    rows = Ledger.read(path)
+    return {
+        "episodes_oracle_beaten": [
+            int(r["episode"]) for r in rows if r["regret_cause"] == "oracle beaten"
+        ],
+        "episodes_played_infeasible_negative": sum(
+            r["regret_cause"] == "played infeasible" for r in rows
+        ),
+    }
 
 
 def run_from_dict(data: dict, out: str | Path, **kw) -> dict:
