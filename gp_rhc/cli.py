@@ -78,6 +78,46 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    """Solve a config's oracle and report its robust utility against b, before a long run.
+
+    Exit status 0 when b is feasible for the oracle, 1 when it is not.
+    """
+    import time
+
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import oracle_summary, solve_oracle
+
+    cfg = load_config(args.config, seed=args.seed)
+    task = make(cfg.task, **cfg.task_options)
+    b = task.b if cfg.b is None else cfg.b
+    t0 = time.perf_counter()
+    s = oracle_summary(solve_oracle(task, cfg, b))
+    print(
+        f"{args.config}: task {cfg.task}, H = {task.horizon}, b = {b:.4g}, seed {cfg.seed} "
+        f"(oracle solved in {time.perf_counter() - t0:.1f} s, source: {s['oracle_source']})"
+    )
+    print(
+        f"  pi*: robust reward {s['oracle_robust_reward']:.4g}, robust utility "
+        f"{s['oracle_robust_utility']:.4g}; best robust utility of any candidate "
+        f"{s['max_robust_utility']:.4g} (margin over b: {s['max_robust_utility'] - b:+.4g})"
+    )
+    if s["oracle_feasible"]:
+        print(f"  feasible: yes (pi*'s robust utility - b = {s['oracle_margin']:+.4g})")
+    else:
+        print(
+            "  feasible: NO - no candidate reaches b; regret would be measured against the "
+            "least-infeasible policy. Lower b, or say in the claim that infeasibility is tested."
+        )
+    gap = s["binding_gap"]
+    verdict = "binds" if gap >= 0.1 else "barely binds" if gap > 0.01 else "is slack"
+    print(
+        f"  the constraint {verdict}: pi*'s robust reward is {100 * gap:.1f}% below the best "
+        f"unconstrained candidate's ({s['unconstrained_robust_reward']:.4g})"
+    )
+    return 0 if s["oracle_feasible"] else 1
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run a sweep's unfinished cells, then draw its curves; print where everything is."""
     from gp_rhc.plotting import plot_all
@@ -145,6 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="clear the results folder first (a folder holding another run is refused without it)",
     )
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser(
+        "check", help="solve a config's oracle: is b feasible, and does the constraint bind?"
+    )
+    p.add_argument("config", type=Path, help="TOML run configuration")
+    p.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    p.set_defaults(func=cmd_check)
     p = sub.add_parser("sweep", help="run a grid of configs (seeds x algorithms x tasks x lam)")
     p.add_argument("sweep", type=Path, help="TOML sweep file")
     p.add_argument("--backend", choices=("local", "submitit"), default="local")

@@ -42,6 +42,8 @@ class Oracle:
         unconstrained_reward: the largest robust reward of any scored candidate, feasible
             or not: a lower bound on max_pi min_pibar J_r. Far above ``robust_reward``
             means the constraint binds.
+        max_utility: the largest robust utility of any scored candidate: b is feasible
+            with margin ``max_utility - b``.
         candidates: how many candidates were scored.
     """
 
@@ -52,6 +54,7 @@ class Oracle:
     b: float
     source: str = "gradient"
     unconstrained_reward: float = math.nan
+    max_utility: float = math.nan
     candidates: int = 1
 
 
@@ -163,6 +166,7 @@ def score_candidates(
         if best is None or _better(o, best):
             best = o
     best.unconstrained_reward = max(float(r.value) for r in R)
+    best.max_utility = max(float(u.value) for u in U)
     best.candidates = len(candidates)
     return best
 

@@ -77,6 +77,15 @@ def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> d
     path = out / "oracle.pt"
     if path.exists():
         return load_artifact(path, "the cached oracle", run_hash)
+    record = {"config_hash": run_hash, **solve_oracle(task, cfg, b)}
+    atomic_save(record, path)
+    return record
+
+
+def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
+    """Solve pi* for the run config ``cfg`` (no caching): the fields of
+    :func:`oracle_record`, and ``max_robust_utility`` (the largest robust utility of any
+    candidate: the margin by which b is feasible at all)."""
     gen = generator(cfg.seed, ORACLE_SEED)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     o = oracle_pi_star(
@@ -91,19 +100,17 @@ def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> d
         generator=gen,
         grid_points=cfg.ledger.grid_points,
     )
-    record = {
-        "config_hash": run_hash,
+    return {
         "robust_reward": float(o.robust_reward.value),
         "robust_utility": float(o.robust_utility.value),
         "feasible": o.feasible,
         "b": b,
         "source": o.source,
         "unconstrained_reward": o.unconstrained_reward,
+        "max_robust_utility": o.max_utility,
         "candidates": o.candidates,
         "policy": o.policy.state_dict(),
     }
-    atomic_save(record, path)
-    return record
 
 
 def robust_values(task, policy, start, noise: CommonNoise, cfg: RunConfig, state) -> tuple:
@@ -453,6 +460,7 @@ def oracle_summary(record: dict | None) -> dict:
         "oracle_feasible": record["feasible"],
         "oracle_margin": U - b,
         "oracle_source": record["source"],
+        "max_robust_utility": record["max_robust_utility"],
         "unconstrained_robust_reward": free,
         # (max_pi robust J_r - robust J_r of pi*) / max_pi robust J_r: > 0 where b binds
         "binding_gap": (free - R) / abs(free) if free and math.isfinite(free) else math.nan,

@@ -310,7 +310,7 @@ def _run_program(
     gen = generator or torch.Generator().manual_seed(0)
     sign = +1 if line == 9 else -1  # the program's direction for its main player
     eta_sign = sign if eta_sense is None else (+1 if eta_sense == "optimistic" else -1)
-    best, best_state = None, None
+    runs = []  # (result, (pi, adv, etas)) per restart
     for r in range(require_int("restarts", restarts)):
         pi, adv = copy.deepcopy(policy), copy.deepcopy(adversary)
         et = {k: copy.deepcopy(e) for k, e in etas.items()}
@@ -328,15 +328,105 @@ def _run_program(
         ]
         objectives = _as_objectives(evaluate, lam, b, joint, objective)
         result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters=iters, **kw)
-        if best is None or sign * (result.objective - best.objective) > 0:
-            best, best_state = result, (pi, adv, et)
-    pi, adv, et = best_state
+        runs.append((result, (pi, adv, et)))
+    if len(runs) == 1:
+        best, (pi, adv, et) = runs[0]
+    else:
+        program = dict(lam=lam, b=b, joint=joint, objective=objective, sense=eta_sign)
+        best, (pi, adv, et) = select_restart(line, hm, runs, program, fixed_adversary, lr, iters)
     policy.load_state_dict(pi.state_dict())
     adversary.load_state_dict(adv.state_dict())
     for k, e in etas.items():
         e.load_state_dict(et[k].state_dict())
     best.restarts = restarts
     return best
+
+
+def union_value(hm, policy, adversary, eta_sets: list[dict], program: dict) -> float:
+    """The program's objective L for (policy, adversary) with each J_g at its best over a
+    union of eta sets: max over the sets for optimistic etas (J^(o)_g >= J_g(eta) for every
+    eta), min for pessimistic; L = J_r - lam [b - J_u]_+ (or the Lagrangian) from those.
+    With one joint eta per set, the best L over the sets."""
+    combine = rectified if program["objective"] == "rectified" else lagrangian
+    best = max if program["sense"] > 0 else min
+    with torch.no_grad():
+        if program["joint"]:
+            Ls = []
+            for et in eta_sets:
+                J_r, J_u = hm.J(policy, adversary, et["eta"])
+                Ls.append(float(combine(J_r.value, J_u.value, program["lam"], program["b"])))
+            return best(Ls)
+        pairs = [hm.J_pair(policy, adversary, et["eta_r"], et["eta_u"]) for et in eta_sets]
+        J_r = best(float(r.value) for r, _ in pairs)
+        J_u = best(float(u.value) for _, u in pairs)
+        return float(combine(torch.tensor(J_r), torch.tensor(J_u), program["lam"], program["b"]))
+
+
+def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fresh_iters=40):
+    """Choose among restarts without favouring the one whose inner solve failed.
+
+    Line 9 (max over pi of min over pibar): every candidate pi_r is scored against the
+    union of all restarts' adversaries, each pair with J_g taken over the union of the
+    restarts' etas (:func:`union_value`), and against a fresh adversary that descends the
+    program from the best of those (a best response in the model); its score is the
+    smallest of these values, and the largest score wins. (Keeping "the largest final L",
+    each restart scored against its own adversary, picks the restart whose adversary
+    failed.) Line 10 (pi fixed, min over pibar): the adversary of smallest union value
+    wins.
+
+    Args:
+        line: 9 or 10.
+        hm: the hallucinated model the restarts solved on.
+        runs: per restart, (SolveResult, (pi, adv, etas)).
+        program: ``lam``, ``b``, ``joint``, ``objective`` and ``sense`` (+1 optimistic
+            etas, -1 pessimistic).
+        fixed_adversary: line 9 of the nominal baseline (no adversary player).
+        lr, fresh_iters: the fresh best response's step size and steps (0: none).
+
+    Returns:
+        (result, (pi, adv, etas)) of the winner, with ``result.objective`` its score.
+    """
+    eta_sets = [et for _, (_, _, et) in runs]
+    if line == 10 or fixed_adversary:
+        scores = [union_value(hm, pi, adv, eta_sets, program) for _, (pi, adv, _) in runs]
+        k = min(range(len(runs)), key=scores.__getitem__) if line == 10 else None
+        if line == 9:  # fixed adversary (nominal): the pi of largest value
+            k = max(range(len(runs)), key=scores.__getitem__)
+        result, state = runs[k]
+        result.objective = scores[k]
+        return result, state
+    advs = [adv for _, (_, adv, _) in runs]
+    best_k, best_score, best_adv = None, -math.inf, None
+    for k, (_, (pi, _, et)) in enumerate(runs):
+        values = [union_value(hm, pi, adv, eta_sets, program) for adv in advs]
+        j = min(range(len(advs)), key=values.__getitem__)
+        if not fresh_iters:
+            if values[j] > best_score:
+                best_k, best_score, best_adv = k, values[j], advs[j]
+            continue
+        fresh_adv = copy.deepcopy(advs[j])
+        fresh_etas = {name: copy.deepcopy(e) for name, e in et.items()}
+        fresh = _run_program(
+            10,
+            hm,
+            copy.deepcopy(pi),
+            fresh_adv,
+            program["lam"],
+            program["b"],
+            fresh_etas,
+            "joint" if program["joint"] else "separate",
+            iters=fresh_iters,
+            lr=lr,
+            objective=program["objective"],
+            eta_sense="optimistic" if program["sense"] > 0 else "pessimistic",
+        )
+        score = min(values[j], fresh.objective)
+        if score > best_score:
+            best_k, best_score = k, score
+            best_adv = fresh_adv if fresh.objective < values[j] else advs[j]
+    result, (pi, _, et) = runs[best_k]
+    result.objective = best_score
+    return result, (pi, best_adv, et)
 
 
 def _eta_mode(eta_mode: str) -> bool:

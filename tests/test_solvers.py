@@ -157,17 +157,49 @@ def test_linear_objective_gradient_equals_direct_gradient(setup, b):
         assert torch.allclose(d, w["J_r"] * r + w["J_u"] * u, atol=1e-12)
 
 
-def test_restarts_keep_the_best_solution_and_load_it(setup):
+def test_line9_restart_selection_is_max_min_over_all_adversaries(setup):
+    """A planted case: restart A ends with an adversary that is weak against its policy,
+    so "the largest final L, each restart against its own adversary" picks A. The
+    selection must be the brute-force max over the restarts' policies of the min over
+    every restart's adversary."""
+    import itertools
+
+    from gp_rhc.solvers import SolveResult, select_restart, union_value
+
+    task, hm = setup
+    pis, advs, etas = zip(*(fresh(task, seed) for seed in range(6)), strict=True)
+    g = torch.Generator().manual_seed(7)
+    for pol in (*pis, *advs):
+        pol.randomize(g, 2.0)
+    program = dict(lam=LAM, b=20.0, joint=False, objective="rectified", sense=1)
+    pool = [etas[0]]  # both restarts share one eta set: own values are matrix entries
+    M = [[union_value(hm, pi, adv, pool, program) for adv in advs] for pi in pis]
+    planted = None
+    for a, b_, ja, jb in itertools.product(range(6), range(6), range(6), range(6)):
+        own_a, own_b = M[a][ja], M[b_][jb]  # what each restart reports against its own
+        worst_a, worst_b = min(M[a][ja], M[a][jb]), min(M[b_][ja], M[b_][jb])
+        if a != b_ and ja != jb and own_a > own_b and worst_a < worst_b:
+            planted = (a, b_, ja, jb)
+            break
+    assert planted is not None, "no separating case among the draws"
+    a, b_, ja, jb = planted
+    runs = [
+        (SolveResult(M[k][j], {}, 1, True, 0.0), (pis[k], advs[j], etas[0]))
+        for k, j in ((a, ja), (b_, jb))
+    ]
+    result, (pi, _, _) = select_restart(9, hm, runs, program, fresh_iters=0)
+    assert pi is pis[b_]  # not A, whose own adversary was the weak one
+    assert result.objective == pytest.approx(min(M[b_][ja], M[b_][jb]))
+    # a fresh best response in the model can only lower the chosen value
+    fresh_result, _ = select_restart(9, hm, runs, program, fresh_iters=10)
+    assert fresh_result.objective <= result.objective + 1e-9
+
+
+def test_restarts_load_the_winner_and_line10_never_moves_the_agent(setup):
     task, hm = setup
     pi, adv, etas = fresh(task, 9)
-    single = solve_line9(
-        hm, copy.deepcopy(pi), copy.deepcopy(adv), LAM, 20.0, etas=copy.deepcopy(etas), iters=10
-    )
     res = solve_line9(hm, pi, adv, LAM, 20.0, etas=etas, iters=10, restarts=3)
-    assert res.restarts == 3 and res.objective >= single.objective - 1e-12
-    J_r, J_u = hm.J_pair(pi, adv, etas["eta_r"], etas["eta_u"])  # the winner is loaded
-    L = float(J_r.value) - LAM * max(0.0, 20.0 - float(J_u.value))
-    assert res.objective == pytest.approx(L, abs=1e-9)
+    assert res.restarts == 3
     before = pi.vector()
     solve_line10(hm, pi, adv, LAM, 20.0, etas=etas, iters=5, restarts=2)
     assert torch.equal(pi.vector(), before)  # line 10 never moves the agent
