@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from gp_rhc.audit import LEMMAS
-from gp_rhc.plotting import _groups, fit_loglog_slope, load_runs, mean_band
+from gp_rhc.plotting import fit_loglog_slope, group_runs, load_runs, mean_band
 
 
 def _ci(values: list[float]) -> str:
@@ -35,15 +35,44 @@ def _ci(values: list[float]) -> str:
 
 
 def lemma_shares(group) -> dict:
-    """{lemma: "held/checked"} over the counted episodes of the group's audits."""
-    held, checked = defaultdict(int), defaultdict(int)
+    """{lemma: "held/checked (v vacuous)"} over the counted episodes of the group's audits:
+    a vacuous row (its right side at least the largest possible left side) cannot fail
+    and is not counted as holding."""
+    held, checked, vacuous = defaultdict(int), defaultdict(int), defaultdict(int)
     for run in group:
         for row in run.audit_file("lemmas.csv"):
             ratio = float(row["log10_ratio"])
             if row["counted"] == "True" and not math.isnan(ratio):
+                if row.get("vacuous") == "True":
+                    vacuous[row["lemma"]] += 1
+                    continue
                 checked[row["lemma"]] += 1
                 held[row["lemma"]] += ratio <= 1e-9
-    return {k: f"{held[k]}/{checked[k]}" if checked[k] else "unknown" for k in LEMMAS}
+    out = {}
+    for k in LEMMAS:
+        if not checked[k] and not vacuous[k]:
+            out[k] = "unknown"
+        else:
+            out[k] = f"{held[k]}/{checked[k]}" + (f" ({vacuous[k]} vacuous)" if vacuous[k] else "")
+    return out
+
+
+def oracle_cells(summaries: list[dict]) -> str:
+    """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs,
+    the binding gap, and the episodes in which a played policy beat it."""
+    b = summaries[0]["b"]
+    feasible = [s.get("oracle_feasible") for s in summaries]
+    n_feasible = sum(bool(f) for f in feasible)
+    beaten = sum(len(s.get("episodes_oracle_beaten", [])) for s in summaries)
+    gap = [s.get("binding_gap", math.nan) for s in summaries]
+    flag = "" if n_feasible == len(summaries) else " **(regret against the least-infeasible)**"
+    return (
+        f"| {_ci([s['oracle_robust_reward'] or math.nan for s in summaries])} "
+        f"| {_ci([s.get('oracle_robust_utility', math.nan) for s in summaries])} / {b:.3g} "
+        f"| {n_feasible}/{len(summaries)}{flag} "
+        f"| {_ci([100 * g for g in gap])}% "
+        f"| {beaten} "
+    )
 
 
 def summarize(path: str | Path) -> str:
@@ -51,11 +80,12 @@ def summarize(path: str | Path) -> str:
     lines = [
         "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
         "| robust violation (last 3) | infeasible (last 5) | coverage | oracle robust J_r "
+        "| oracle robust J_u / b | oracle feasible | binding gap | oracle beaten (episodes) "
         "| seconds a run |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     audits = []
-    for label, group in _groups(runs).items():
+    for label, group in group_runs(runs).items():
         slope, lo, hi = fit_loglog_slope([r.col("R_T") for r in group])
         oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
         lines.append(
@@ -66,11 +96,21 @@ def summarize(path: str | Path) -> str:
             f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
             f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "
             f"| {_ci([np.nanmean(r.col('coverage')) for r in group])} "
-            f"| {_ci([o['oracle_robust_reward'] or math.nan for o in oracle])} "
-            f"| {_ci([r.col('seconds').sum() for r in group])} |"
+            + oracle_cells(oracle)
+            + f"| {_ci([r.col('seconds').sum() for r in group])} |"
         )
         audits.append((label, lemma_shares(group)))
-    lines += ["", "Lemma audits: episodes in which each lemma held / episodes checked.", ""]
+    lines += [
+        "",
+        "Oracle: robust J_u of pi* against b, in how many runs b was feasible for it, and the "
+        "binding gap (how far pi*'s robust reward lies below the best unconstrained "
+        "candidate's; about 0 means the constraint is slack).",
+        "",
+        "Lemma audits: episodes in which each lemma held / episodes checked (non-vacuous); "
+        "vacuous rows (a right side at least the largest possible left side) cannot fail "
+        "and are counted apart.",
+        "",
+    ]
     lines.append("| series | " + " | ".join(LEMMAS) + " |")
     lines.append("|---|" + "---|" * len(LEMMAS))
     for label, shares in audits:

@@ -28,6 +28,7 @@ policy is the random initial one, not chosen by line 9: lemmas about Algorithm 1
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -39,7 +40,7 @@ import torch
 from gp_rhc import bounds
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash, load_artifact
-from gp_rhc.solvers import Player, gradient_play
+from gp_rhc.solvers import Player, gradient_play, hallucinated_value
 
 LEMMAS = (
     "transition_bind",
@@ -47,13 +48,14 @@ LEMMAS = (
     "utility_bind",
     "state_bind",
     "calibration",
+    "optimism",
     "opt_viol_bound",
     "robust_viol_bound",
     "opt_pes_rew_util",
 )
 ALGORITHM_LEMMAS = ("opt_viol_bound", "robust_viol_bound", "opt_pes_rew_util")
 AUDIT_STREAM = 2 * 10**6  # generator stream of the audit's draws, apart from the run's
-FIELDS = ("episode", "lemma", "lhs", "rhs", "log10_ratio", "counted", "note")
+FIELDS = ("episode", "lemma", "lhs", "rhs", "log10_ratio", "counted", "vacuous", "note")
 
 
 @dataclass(frozen=True)
@@ -73,11 +75,22 @@ def _log10(x: float) -> float:
     return math.log10(x) if x > 0 else -math.inf
 
 
-def _row(t, lemma, lhs, log10_rhs, note="", counted=True) -> dict:
+def _row(t, lemma, lhs, log10_rhs, note="", counted=True, lhs_max=None) -> dict:
+    """One audit row. ``lhs_max`` is the largest value the left side can take at all (b
+    for a violation, H for a return difference or a regret): a right side at least that
+    large cannot fail, and the row is marked ``vacuous`` rather than counted as holding."""
     ratio = _log10(lhs) - log10_rhs if math.isfinite(log10_rhs) else -math.inf
     rhs = 10.0**log10_rhs if log10_rhs < 300 else math.inf
+    vacuous = lhs_max is not None and log10_rhs >= _log10(lhs_max)
     return dict(
-        episode=t, lemma=lemma, lhs=lhs, rhs=rhs, log10_ratio=ratio, counted=counted, note=note
+        episode=t,
+        lemma=lemma,
+        lhs=lhs,
+        rhs=rhs,
+        log10_ratio=ratio,
+        counted=counted,
+        vacuous=vacuous,
+        note=note,
     )
 
 
@@ -89,6 +102,7 @@ def _unknown(t, lemma, note) -> dict:
         rhs=math.nan,
         log10_ratio=math.nan,
         counted=False,
+        vacuous=False,
         note=note,
     )
 
@@ -118,7 +132,9 @@ def _state_bind_ratio(D, sig_norm, beta, C_t) -> float:
 
 def min_optimistic_utility(hm, policy, adversary, eta, opts: AuditOptions, gen) -> float:
     """min_pibar J_u^(o)(pi, pibar) = min_pibar max_eta J_u(f~): adversaries descend and
-    etas ascend together, ``minmax_restarts`` pairs at once (one from the played pair)."""
+    etas ascend together, ``minmax_restarts`` pairs at once (one from the played pair);
+    then, for each final adversary, eta is maximised again on its own, and the smallest
+    of those maxima is returned (an upper estimate of the min over pibar)."""
     from gp_rhc.policies import Population
 
     R = opts.minmax_restarts
@@ -135,8 +151,20 @@ def min_optimistic_utility(hm, policy, adversary, eta, opts: AuditOptions, gen) 
         Player("etas", etas, "sum", 1, 0.1, clip=math.inf),
     ]
     gradient_play(players, lambda: {"sum": per_restart().sum()}, "sum", opts.minmax_iters)
-    with torch.no_grad():
-        return float(per_restart().min())
+    # J_u^(o)(pi, pibar) is a max over eta for each pibar: re-maximise eta against each
+    # final adversary (from the played eta and from that restart's eta) before the min;
+    # keeping the joint play's own minimum would under-report it
+    values = []
+    for r in range(R):
+        adv = advs.member(r)
+        best = -math.inf
+        for start in (eta, etas.member(r)):
+            est, _ = hallucinated_value(
+                hm, policy, adv, "J_u", "optimistic", copy.deepcopy(start), opts.minmax_iters
+            )
+            best = max(best, float(est.value))
+        values.append(best)
+    return min(values)
 
 
 def rebuild_model(task, cfg, data_model, snap):
@@ -185,8 +213,8 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     ratio = float(standardized_errors_of(task, model, visited).abs().max()) / beta
     rows.append(_row(t, "calibration", ratio, 0.0, f"max |f - mu| / (beta sigma), beta={beta:.4g}"))
     hm = HallucinatedModel(task, model, beta, noise)
-    worst = {k: (-math.inf, None) for k in ("transition_bind", "reward_bind", "utility_bind")}
-    worst["state_bind"] = (-math.inf, None)
+    worst = {k: (-math.inf, None, None) for k in ("transition_bind", "reward_bind")}
+    worst |= {k: (-math.inf, None, None) for k in ("utility_bind", "state_bind")}
     for name, eta in snap["etas"].items():
         with torch.no_grad():
             Q = rollout_path(task, pi, pibar, hm.step(eta), noise)
@@ -205,27 +233,52 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
             ):
                 if L_g is not None:
                     lhs = float((J.mean() - Jt.mean()).abs())
-                    checks[lemma] = _log10(lhs) - _log10(L_g * root * gap_sum)
+                    checks[lemma] = (lhs, _log10(L_g * root * gap_sum))
         for lemma, value in checks.items():
-            if value > worst[lemma][0]:
-                worst[lemma] = (value, name)
-    for lemma, (value, name) in worst.items():
+            ratio = value if not isinstance(value, tuple) else _log10(value[0]) - value[1]
+            if ratio > worst[lemma][0]:
+                worst[lemma] = (ratio, name, value)
+    for lemma, (ratio, name, value) in worst.items():
+        note = f"worst over etas: {name}, {opts.particles} particles"
         if name is None:
             rows.append(_unknown(t, lemma, "a Lipschitz constant is unknown"))
-        else:
-            rows.append(
-                dict(
-                    episode=t,
-                    lemma=lemma,
-                    lhs=math.nan,
-                    rhs=math.nan,
-                    log10_ratio=value,
-                    counted=True,
-                    note=f"worst over etas: {name}, {opts.particles} particles",
-                )
-            )
+        elif isinstance(value, tuple):  # |J_g - J~_g| <= H: a right side >= H cannot fail
+            rows.append(_row(t, lemma, value[0], value[1], note, lhs_max=float(H)))
+        else:  # a ratio of norms, per pair or per step: no a priori largest left side
+            rows.append(_unknown(t, lemma, note) | {"log10_ratio": ratio, "counted": True})
+    rows.append(optimism_row(t, hm, pi, pibar, snap["etas"], P, opts))
     rows += _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, run_constants, row_csv, opts, gen)
     return rows
+
+
+def optimism_row(t, hm, policy, adversary, etas: dict, P, opts: AuditOptions) -> dict:
+    """Optimism of the confidence set for the played pair: J^(p)_g <= J_g(f) <= J^(o)_g
+    for g in {r, u} (eqn:opt_def, eqn:pes_def), on the audit's common noise.
+
+    J^(o)_g is maximised (J^(p)_g minimised) over the affine eta class by gradient steps
+    from the episode's own etas: a lower (upper) estimate of the paper's max (min) over
+    every eta, so a failure here can be the eta class or its solve, not only a failed
+    calibration (theory/README.md). The row's ratio is the worst of J_g(f) / J^(o)_g and
+    J^(p)_g / J_g(f); above 1, optimism failed.
+    """
+    eps = 1e-9
+    worst, note = -math.inf, ""
+    for g, J_true in (("r", float(P.J_r.mean())), ("u", float(P.J_u.mean()))):
+        for sense, prefix in (("optimistic", "o"), ("pessimistic", "p")):
+            start = etas.get(f"{prefix}_eta_{g}", etas.get(f"{prefix}_eta"))
+            est, _ = hallucinated_value(
+                hm, policy, adversary, f"J_{g}", sense, copy.deepcopy(start), opts.minmax_iters
+            )
+            J_h = float(est.value)
+            ratio = (
+                (J_true + eps) / (J_h + eps)
+                if sense == "optimistic"
+                else (J_h + eps) / (J_true + eps)
+            )
+            if math.log10(ratio) > worst:
+                worst = math.log10(ratio)
+                note = f"J_{g}(f) = {J_true:.4g}, J^({prefix})_{g} = {J_h:.4g}"
+    return _unknown(t, "optimism", note) | {"log10_ratio": worst, "counted": True}
 
 
 def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen) -> list[dict]:
@@ -248,6 +301,7 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
                 _log10(c * R_max / lam),
                 note0 or f"min_pibar J_u^(o) = {J_opt:.4g}, c = {c:g}, R_max = H",
                 counted,
+                lhs_max=b,
             )
         )
     log_C_beta = bounds.log10_power_term(K["beta_T"], K["C"], H)
@@ -266,6 +320,7 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
                 rhs,
                 note0 or f"C^H beta_T^H = 10^{log_C_beta:.1f}",
                 counted,
+                lhs_max=b,
             )
         )
     regret = float(row_csv["regret"])
@@ -278,10 +333,11 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
             _row(
                 t,
                 "opt_pes_rew_util",
-                max(regret, 0.0),
+                regret,  # signed: a negative regret holds, and is shown as it is
                 rhs,
                 note0 or f"regret = {regret:.4g}",
                 counted,
+                lhs_max=float(H),
             )
         )
     return rows
@@ -387,8 +443,11 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """One line per lemma: episodes counted, worst LHS/RHS (10^max log10 ratio) and where,
-    and whether it held (worst <= 1, with 1e-9 of float slack)."""
+    """One line per lemma: the episodes counted, how many held, failed or were vacuous (a
+    right side at least the largest possible left side: the row cannot fail), the worst
+    LHS/RHS over the non-vacuous rows (10^max log10 ratio) and where, and the verdict:
+    "NO (...)" when any failed (with 1e-9 of float slack), "vacuous" when every row was,
+    "yes" otherwise, "unknown" when nothing could be computed."""
     table = []
     for lemma in LEMMAS:
         mine = [r for r in rows if r["lemma"] == lemma and r["counted"]]
@@ -399,6 +458,9 @@ def summarize(rows: list[dict]) -> list[dict]:
                 dict(
                     lemma=lemma,
                     episodes=0,
+                    held=0,
+                    failed=0,
+                    vacuous=0,
                     worst_ratio=math.nan,
                     worst_episode="",
                     holds="unknown",
@@ -406,19 +468,33 @@ def summarize(rows: list[dict]) -> list[dict]:
                 )
             )
             continue
-        worst = max(mine, key=lambda r: r["log10_ratio"])
-        failed = [r["episode"] for r in mine if r["log10_ratio"] > 1e-9 / math.log(10)]
+        vacuous = [r for r in mine if _is_true(r.get("vacuous"))]
+        live = [r for r in mine if not _is_true(r.get("vacuous"))]
+        failed = [r["episode"] for r in live if r["log10_ratio"] > 1e-9 / math.log(10)]
+        worst = max(live or mine, key=lambda r: r["log10_ratio"])
+        if failed:
+            verdict = f"NO ({len(failed)} episodes: {_first(failed)})"
+        else:
+            verdict = "vacuous" if not live else "yes"
         table.append(
             dict(
                 lemma=lemma,
                 episodes=len(mine),
+                held=len(live) - len(failed),
+                failed=len(failed),
+                vacuous=len(vacuous),
                 worst_ratio=10.0 ** worst["log10_ratio"] if worst["log10_ratio"] > -300 else 0.0,
                 worst_episode=worst["episode"],
-                holds="yes" if not failed else f"NO ({len(failed)} episodes: {_first(failed)})",
+                holds=verdict,
                 note=worst["note"][:80],
             )
         )
     return table
+
+
+def _is_true(value) -> bool:
+    """A flag read from the rows in memory (bool) or from lemmas.csv ("True")."""
+    return value is True or value == "True"
 
 
 def _first(episodes: list, k: int = 5) -> str:
@@ -426,15 +502,18 @@ def _first(episodes: list, k: int = 5) -> str:
 
 
 def format_table(table: list[dict]) -> str:
-    """The audit table as Markdown."""
+    """The audit table as Markdown: per lemma the rows that held, failed and were vacuous
+    (could not fail), the worst LHS/RHS of the non-vacuous rows, and the verdict."""
     lines = [
-        "| lemma | episodes checked | worst LHS/RHS | at episode | holds |",
-        "|---|---|---|---|---|",
+        "| lemma | episodes checked | held | failed | vacuous | worst LHS/RHS | at episode "
+        "| verdict |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         ratio = "unknown" if math.isnan(r["worst_ratio"]) else f"{r['worst_ratio']:.3g}"
         lines.append(
-            f"| {r['lemma']} | {r['episodes']} | {ratio} | {r['worst_episode']} | {r['holds']} |"
+            f"| {r['lemma']} | {r['episodes']} | {r['held']} | {r['failed']} | {r['vacuous']} "
+            f"| {ratio} | {r['worst_episode']} | {r['holds']} |"
         )
     return "\n".join(lines)
 

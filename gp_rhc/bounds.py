@@ -40,8 +40,15 @@ def C_constant(L_f: float, L_sigma: float, L_pi: float, L_pibar: float) -> float
 
 
 def log10_power_term(beta: float, C: float, H: int) -> float:
-    """log10(beta^H C^H), without forming the power."""
-    return H * (math.log10(beta) + math.log10(C))
+    """log10(max(beta, 1)^H C^H), without forming the power.
+
+    The lemma chain (lem:state_bind summed over h in lem:robust_viol_bound and
+    lem:opt_pes_rew_util) bounds sum_{h <= H} (beta C)^{h-1} by H (beta C)^H, which
+    needs beta C >= 1 at every step; with beta < 1 (the RKHS beta of a small norm bound)
+    the product can fall below 1 and beta^H C^H would understate the sum. The bounds
+    therefore use max(beta, 1) (theory/README.md, "Choices in the bounds").
+    """
+    return H * (math.log10(max(beta, 1.0)) + math.log10(C))
 
 
 def log10_regret_episode(L: float, beta: float, C: float, H: int, sigma_sum: float) -> float:

@@ -101,7 +101,8 @@ def load_runs(
     return runs
 
 
-def _groups(runs: list[RunData]) -> dict:
+def group_runs(runs: list[RunData]) -> dict:
+    """The runs by series label (one curve each), in order of first appearance."""
     grouped: dict = defaultdict(list)
     for r in runs:
         grouped[r.label].append(r)
@@ -220,16 +221,34 @@ def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None
     return line
 
 
+def oracle_infeasible(run: RunData) -> bool:
+    """True when the run's comparator was robustly infeasible in some episode."""
+    return any(row.get("oracle_feasible") == "False" for row in run.rows)
+
+
 def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
-    """Figure 1: R_T, V_T against their bounds (log axis), slope of R_T, R_T/sqrt(T Gamma_T)."""
-    fig, ax = _subplots(4, "Measured R_T, V_T against thm:1's explicit bounds (95% bands)")
+    """Figure 1: R_T, V_T against their bounds (log axis), slope of R_T, R_T/sqrt(T Gamma_T).
+
+    A series whose oracle was infeasible in some episode (no policy reached b: regret is
+    then measured against the least-infeasible policy) says so in its label and in the
+    figure's title."""
+    groups = group_runs(runs)
+    infeasible = [label for label, group in groups.items() if any(map(oracle_infeasible, group))]
+    title = "Measured R_T, V_T against thm:1's explicit bounds (95% bands)"
+    if infeasible:
+        title += "\nORACLE INFEASIBLE (regret against the least-infeasible policy): " + ", ".join(
+            infeasible
+        )
+    fig, ax = _subplots(4, title)
     table: list[dict] = []
-    for k, (label, group) in enumerate(_groups(runs).items()):
+    for k, (label, group) in enumerate(groups.items()):
         color = f"C{k}"
         R = [r.col("R_T") for r in group]
         slope, lo, hi = fit_loglog_slope(R)
         t, m, w = mean_band(R)
         name = f"{label}: slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
+        if label in infeasible:
+            name += " [oracle infeasible]"
         _band(ax[0], table, name, "R_T", t, m, w, color=color)
         t, m, w = mean_band([r.col("V_T") for r in group])
         _band(ax[1], table, label, "V_T", t, m, w, color=color)
@@ -250,7 +269,7 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
                         t, 10.0 ** np.minimum(m, 300), ":", color=color, label=f"{label}: bound"
                     )
     # reference rates anchored at the first series' R_1: what sub-linear and linear look like
-    first = next(iter(_groups(runs).values()))
+    first = next(iter(group_runs(runs).values()))
     t, m, _ = mean_band([r.col("R_T") for r in first])
     if m[0] > 0:
         for power, name in ((0.5, "T^1/2"), (1.0, "T (linear)")):
@@ -285,7 +304,7 @@ def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
     fig, ax = _subplots(2, "Calibration of the model on each episode's new transitions")
     table: list[dict] = []
     ax[0].plot([0, 1], [0, 1], "k:", lw=1, label="perfect calibration")
-    for label, group in _groups(runs).items():
+    for label, group in group_runs(runs).items():
         errors = np.array([float(e["error"]) for r in group for e in r.audit_file("errors.csv")])
         if errors.size:
             z = math.sqrt(2) * np.array([float(torch_erfinv(c)) for c in LEVELS])
@@ -337,7 +356,7 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
 
     fig, ax = _subplots(2, "Information gain I_T and the paper's Gamma_T")
     table: list[dict] = []
-    for label, group in _groups(runs).items():
+    for label, group in group_runs(runs).items():
         cfg, H = group[0].cfg, group[0].task.horizon
         for axis, key in ((0, "info_gain"), (1, "Gamma")):
             t, m, w = mean_band([r.col(key) for r in group])
@@ -362,7 +381,7 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
     """Figure 4: reward and utility per episode (played and best-response adversary)."""
     fig, ax = _subplots(2, "Reward and utility per episode (mean, 95% band over seeds)")
     table: list[dict] = []
-    for k, (label, group) in enumerate(_groups(runs).items()):
+    for k, (label, group) in enumerate(group_runs(runs).items()):
         for axis, key in ((0, "J_r"), (0, "robust_J_r"), (1, "J_u"), (1, "robust_J_u")):
             t, m, w = mean_band([r.col(key) for r in group])
             style = "--" if key.startswith("robust") else "-"
@@ -387,7 +406,7 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
     table: list[dict] = []
     H = None
     logged = all(np.isfinite(r.col("logged_reward")).all() for r in runs)
-    for label, group in _groups(runs).items():
+    for label, group in group_runs(runs).items():
         H = group[0].task.horizon
         if logged:
             reward = [r.col("logged_reward") / H for r in group]

@@ -31,14 +31,20 @@ def audited(folder, **overrides):
 
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
-    return audited(tmp_path_factory.mktemp("clean"))
+    # lam = 50: c R_max / lam = 2 * 5 / 50 = 0.2 < b = 2, so lem:opt_viol_bound can fail
+    return audited(tmp_path_factory.mktemp("clean"), lam=50.0)
 
 
-def test_clean_rkhs_run_passes_every_lemma(clean):
+def test_clean_rkhs_run_passes_every_lemma_that_can_fail(clean):
     table, rows, constants = clean
+    # the two lemmas with beta_T^H C^H on their right side cannot fail in this world: by
+    # hand, C >= 1 + L_f = 2.6 and H = 5 make C^H > 100 > H and > b, so they are vacuous
+    assert constants["C"] ** constants["H"] > max(constants["H"], constants["b"])
+    vacuous = {"robust_viol_bound", "opt_pes_rew_util"}
     for lemma, r in table.items():
-        assert r["holds"] == "yes", (lemma, r)
+        assert r["holds"] == ("vacuous" if lemma in vacuous else "yes"), (lemma, r)
         assert r["episodes"] >= 3  # episode 1 is not counted for the algorithm's lemmas
+        assert (r["vacuous"] == r["episodes"]) == (lemma in vacuous)
     # the algorithm's lemmas skip episode 1 (its policy is the random initial one)
     first = [r for r in rows if r["episode"] == 1 and r["lemma"] == "opt_viol_bound"]
     assert first and not first[0]["counted"]
@@ -63,6 +69,48 @@ def test_understated_beta_is_flagged(tmp_path):
     # the Lipschitz lemmas do not need calibration: they still hold
     for lemma in ("transition_bind", "reward_bind", "utility_bind"):
         assert table[lemma]["holds"] == "yes"
+
+
+def test_a_right_side_above_the_largest_left_side_is_vacuous(tmp_path):
+    """lem:opt_viol_bound's right side is c R_max / lam = 2 H / lam; its left side
+    [b - J]_+ is at most b. With H = 5, lam = 5 and b = 2 the right side is 2 >= b: the
+    row cannot fail and must not be reported as holding."""
+    table, rows, _ = audited(tmp_path / "run", lam=5.0)
+    assert table["opt_viol_bound"]["holds"] == "vacuous"
+    assert table["opt_viol_bound"]["held"] == 0 and table["opt_viol_bound"]["vacuous"] == 3
+    assert "| opt_viol_bound | 3 | 0 | 0 | 3 |" in format_table(list(table.values()))
+
+
+def test_min_optimistic_utility_matches_an_exact_adversary_grid():
+    """With beta ~ 0 the hallucinated J_u is the mean model's, whatever eta does, so
+    min_pibar J_u^(o) is a minimum over the affine adversary's two parameters: compare the
+    audit's gradient search with an exhaustive 33 x 33 grid on [-4, 4]."""
+    import itertools
+
+    from gp_rhc.audit import min_optimistic_utility
+    from gp_rhc.hallucination import CommonNoise, HallucinatedModel
+    from gp_rhc.policies import eta_policy
+
+    from .planning_helpers import trained_model
+
+    task = make("rkhs", horizon=5)
+    model = trained_model(task, 60, lengthscale=0.5, outputscale=1.0)
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
+    hm = HallucinatedModel(task, model, 1e-9, noise)
+    pi, eta = agent_policy(task), eta_policy(task)
+    pi.set_vector(torch.tensor([-1.0, 0.5]))
+    adv = adversary_policy(task)
+    grid = []
+    with torch.no_grad():
+        for theta in itertools.product(torch.linspace(-4, 4, 33).tolist(), repeat=2):
+            adv.set_vector(torch.tensor(theta))
+            grid.append(float(hm.J(pi, adv, eta)[1].value))
+    opts = AuditOptions(minmax_iters=60, minmax_restarts=4)
+    found = min_optimistic_utility(
+        hm, pi, adversary_policy(task), eta, opts, torch.Generator().manual_seed(1)
+    )
+    assert found <= min(grid) + 1e-3  # the search finds the grid's minimum
+    assert found >= min(grid) - 0.05 * abs(min(grid))  # and nothing far below it
 
 
 def test_state_bind_ratio_by_hand():
