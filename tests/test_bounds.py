@@ -26,20 +26,23 @@ def test_constants_by_hand():
         lam_schedule(10, 0.5)
 
 
-def test_log_space_equals_direct_where_both_fit():
-    L, beta, C, H, s = 2.0, 1.5, 3.0, 5, 0.2
-    direct = 4 * L * beta**H * C**H * H * s
-    assert 10 ** log10_regret_episode(L, beta, C, H, s) == pytest.approx(direct, rel=1e-12)
-    c, R_max, lam, L_u = 3.0, 5.0, 10.0, 0.5
-    alpha = c * R_max / (lam * 2 * L_u * H * beta**H * C**H * s)
-    assert 10 ** log10_alpha(c, R_max, lam, L_u, H, beta, C, s) == pytest.approx(alpha)
-    viol = 2 * L_u * H * beta**H * C**H * (1 + alpha) * s
-    assert 10 ** log10_violation_episode(L_u, beta, C, H, s, c, R_max, lam) == pytest.approx(viol)
-    T, Gamma = 50, 4.0
-    R = 4 * L * beta**H * C**H * H**1.5 * math.sqrt(T * Gamma)
-    assert 10 ** log10_regret_bound(L, beta, C, H, T, Gamma) == pytest.approx(R)
-    V = 2 * L_u * beta**H * C**H * H**1.5 * math.sqrt(T * Gamma) + T * c * R_max / lam
-    assert 10 ** log10_violation_bound(L_u, beta, C, H, T, Gamma, c, R_max, lam) == pytest.approx(V)
+def test_bounds_on_hand_solved_cases():
+    """Numbers worked out by hand (powers of 2), not the formulas typed again."""
+    # lem:opt_pes_rew_util: 4 L beta^H C^H H sum||sigma|| = 4 * 0.5 * 2^2 * 1 * 2 * 0.25 = 4
+    assert 10 ** log10_regret_episode(0.5, 2.0, 1.0, 2, 0.25) == pytest.approx(4.0)
+    # beta < 1 counts as 1 (the lemma chain needs beta >= 1): 4 * 0.5 * 1 * 2 * 0.25 = 1
+    assert 10 ** log10_regret_episode(0.5, 0.5, 1.0, 2, 0.25) == pytest.approx(1.0)
+    # thm:1: 4 L beta^H C^H H^1.5 sqrt(T Gamma) = 4 * 2^4 * 4^1.5 * sqrt(9 * 4) = 3072
+    assert 10 ** log10_regret_bound(1.0, 1.0, 2.0, 4, 9, 4.0) == pytest.approx(3072.0)
+    # alpha = c R_max / (lam 2 L_u H beta^H C^H s) = 8 / (8 * 2 * 0.5 * 4 * 0.5) = 1/2, and
+    # lem:robust_viol_bound's 2 L_u H beta^H C^H (1 + alpha) s = 2 * 0.5 * 4 * 1.5 * 0.5 = 3
+    assert 10 ** log10_alpha(2.0, 4.0, 8.0, 0.5, 4, 1.0, 1.0, 0.5) == pytest.approx(0.5)
+    assert 10 ** log10_violation_episode(0.5, 1.0, 1.0, 4, 0.5, 2.0, 4.0, 8.0) == pytest.approx(3.0)
+    # V_T: 2 L_u beta^H C^H H^1.5 sqrt(T Gamma) + T c R_max / lam = 2*0.5*8*6 + 9*2*4/8 = 57
+    V = log10_violation_bound(0.5, 1.0, 1.0, 4, 9, 4.0, 2.0, 4.0, 8.0)
+    assert pytest.approx(57.0) == 10**V
+    assert 10 ** log10_violation_sqrt_term(0.5, 1.0, 1.0, 4, 9, 4.0) == pytest.approx(48.0)
+    assert 10 ** log10_violation_lam_term(9, 2.0, 4.0, 8.0) == pytest.approx(9.0)
 
 
 def test_log_space_survives_where_direct_overflows():
@@ -67,15 +70,3 @@ def test_L_sigma_estimate_bounds_finite_difference_slopes():
     y = x + 1e-4 * torch.randn(2000, 2, generator=g, dtype=torch.float64)
     slopes = (model.predict(x)[1] - model.predict(y)[1]).norm(dim=-1) / (x - y).norm(dim=-1)
     assert 0.5 * L < float(slopes.max()) <= 1.05 * L
-
-
-def test_violation_bound_is_the_sum_of_its_terms():
-    args = (0.5, 1.2, 3.0, 4, 10, 0.7)
-    total = log10_violation_bound(*args, 2.0, 4.0, 50.0)
-    parts = 10 ** log10_violation_sqrt_term(*args) + 10 ** log10_violation_lam_term(
-        10, 2.0, 4.0, 50.0
-    )
-    assert 10**total == pytest.approx(parts, rel=1e-12)
-    assert 10 ** log10_violation_lam_term(10, 2.0, 4.0, 50.0) == pytest.approx(10 * 2 * 4 / 50)
-    direct = 2 * 0.5 * 1.2**4 * 3.0**4 * 4**1.5 * math.sqrt(10 * 0.7)
-    assert 10 ** log10_violation_sqrt_term(*args) == pytest.approx(direct, rel=1e-12)

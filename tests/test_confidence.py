@@ -24,19 +24,37 @@ def model_with_data(noise):
     return m
 
 
-def test_rkhs_beta_by_hand():
-    m = model_with_data([1e-2, 4e-2])
-    I = m.information_gain
-    beta = RKHSBeta(B=[1.0, 2.0], R=[0.1, 0.1], delta=0.05)
-    expected = torch.tensor(
-        [
-            1.0 + 0.1 / 0.1 * math.sqrt(2 * I[0] + 2 * math.log(2 / 0.05)),
-            2.0 + 0.1 / 0.2 * math.sqrt(2 * I[1] + 2 * math.log(2 / 0.05)),
-        ],
-        dtype=torch.float64,
-    )
-    assert torch.allclose(beta.per_output(m), expected)
-    assert beta(m) == pytest.approx(float(expected.max()))
+def test_rkhs_beta_covers_a_linear_world_with_known_norm():
+    """An independent reference: with the linear kernel k(x, y) = x . y the GP is ridge
+    regression, f(x) = theta . x has ||f||_k = ||theta||, and the self-normalised bound of
+    Abbasi-Yadkori et al. (2011, Thm 2) gives |f(x) - mu(x)| <= sigma(x) (B + R / sqrt(lam)
+    sqrt(2 log(det(V)^(1/2) det(lam I)^(-1/2) / delta))), V = lam I + X^T X, computed here
+    with numpy. The RKHS beta must be at least that (one output: ln(p / delta) = ln(1 /
+    delta)), and over 300 draws of the noise the band must hold at every test point in at
+    least 1 - delta of them."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    d, n, lam, R, delta = 3, 40, 0.05, 0.1, 0.1
+    theta = rng.normal(size=d)
+    B = float(np.linalg.norm(theta))
+    X = rng.uniform(-1, 1, size=(n, d))
+    X_test = torch.tensor(rng.uniform(-1, 1, size=(200, d)))
+    _, logdet = np.linalg.slogdet(np.eye(d) + X.T @ X / lam)
+    beta_ay = B + R / math.sqrt(lam) * math.sqrt(logdet + 2 * math.log(1 / delta))
+    schedule = RKHSBeta(B=B, R=R, delta=delta)
+    failures = 0
+    for trial in range(300):
+        y = X @ theta + R * rng.normal(size=n)
+        m = ExactGPModel(d, 1, kernel="linear", outputscale=1.0, noise=lam)
+        m.set_data(torch.tensor(X), torch.tensor(y)[:, None])
+        beta = schedule(m)
+        if trial == 0:
+            assert beta >= beta_ay - 1e-9 and beta <= 1.5 * beta_ay
+        mu, sigma = m.predict(X_test)
+        f = X_test @ torch.tensor(theta)
+        failures += bool(((f - mu[:, 0]).abs() > beta * sigma[:, 0]).any())
+    assert failures <= delta * 300
 
 
 def test_rkhs_beta_grows_with_data():
@@ -54,15 +72,27 @@ def test_rkhs_beta_grows_with_data():
     assert all(b2 > b1 for b1, b2 in zip(betas, betas[1:], strict=False))
 
 
-def test_igp_ucb_by_hand_and_its_regulariser_guard():
-    T = 50
-    m = model_with_data(igp_ucb_regulariser(T))
-    s = IGPUCBBeta(B=1.0, R=0.5, T=T, delta=0.1)
-    gamma = m.information_gain
-    expected = 1.0 + 0.5 * torch.sqrt(2 * (gamma + 1 + math.log(2 / 0.1)))
-    assert torch.allclose(s.per_output(m), expected)
+def test_igp_ucb_is_above_the_self_normalised_bound_and_guards_its_regulariser():
+    """IGP-UCB at regulariser lam = 1 + 2/T is at least the self-normalised bound of the
+    same ridge regression (B + R / sqrt(lam) sqrt(log det(V / lam) + 2 log(1 / delta)),
+    computed with numpy on a linear world): its sqrt(2 (gamma + 1 + ...)) adds the 1 and
+    drops the 1 / sqrt(lam) <= 1."""
+    import numpy as np
+
+    T, d, n, R, delta = 50, 3, 40, 0.5, 0.1
+    lam = igp_ucb_regulariser(T)
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1, 1, size=(n, d))
+    theta = rng.normal(size=d)
+    m = ExactGPModel(d, 1, kernel="linear", outputscale=1.0, noise=lam)
+    m.set_data(torch.tensor(X), torch.tensor(X @ theta)[:, None])
+    _, logdet = np.linalg.slogdet(np.eye(d) + X.T @ X / lam)
+    B = float(np.linalg.norm(theta))
+    ay = B + R / math.sqrt(lam) * math.sqrt(logdet + 2 * math.log(1 / delta))
+    beta = IGPUCBBeta(B=B, R=R, T=T, delta=delta)(m)
+    assert ay <= beta <= ay + R * math.sqrt(2) + 1e-9
     with pytest.raises(ValueError, match=r"IGP-UCB needs .* 1 \+ 2/T = 1.04"):
-        s(model_with_data(0.01))
+        IGPUCBBeta(B=1.0, R=0.5, T=T, delta=0.1)(model_with_data(0.01))
 
 
 def test_constant_and_recalibrated():

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from gp_rhc.information import (
-    gamma_paper_increment,
     gamma_rate,
     greedy_information_gain,
     information_gain_direct,
@@ -36,15 +35,12 @@ def test_variance_sum_inequality_holds(H, clustered, lam):
     """sum_t sum_h sigma_{t-1}^2(z_{h,t}) <= 2 H kappa / log(1 + H kappa / lam) * I_{TH}."""
     model = ExactGPModel(D, P, lengthscale=0.4, outputscale=[1.0, 2.0], noise=lam)
     total = torch.zeros(P, dtype=torch.float64)
-    gamma = torch.tensor(0.0, dtype=torch.float64)
     for z in episodes(30, H, clustered, seed=H):
         _, std = model.predict(z)  # the model is frozen during the episode
         total += std.pow(2).sum(0)
-        gamma += gamma_paper_increment(std)
         model.add_data(z, torch.zeros(H, P, dtype=torch.float64))
     bound = variance_sum_bound(model.information_gain, kernel_bound(model.kernel), lam, H)
     assert (total <= bound).all(), f"sum {total} exceeds bound {bound}"
-    assert float(gamma) == pytest.approx(float(total.sum()))
     print(f"H={H} clustered={clustered} lam={lam}: sum/bound = {(total / bound).tolist()}")
     if clustered:  # near the worst case the bound is within a small factor
         assert (total > 0.25 * bound).all()

@@ -27,6 +27,9 @@ def make_kernel(
         base = gpytorch.kernels.RBFKernel(ard_num_dims=input_dim, batch_shape=batch)
     elif name == "linear":
         base = gpytorch.kernels.LinearKernel(batch_shape=batch)
+        # gpytorch's own variance starts at softplus(0) = 0.693; fix it at 1 so that
+        # k(x, y) = outputscale * x . y and ||theta . x||_k = ||theta|| / sqrt(outputscale)
+        base.variance = torch.ones_like(base.variance)
     else:
         nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[name]
         base = gpytorch.kernels.MaternKernel(nu=nu, ard_num_dims=input_dim, batch_shape=batch)
