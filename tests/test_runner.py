@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from gp_rhc.config import ALGORITHMS, config_from_dict, load_config
 from gp_rhc.runner import run
@@ -169,3 +170,71 @@ def test_ensemble_and_recalibrated_beta_run_through_the_loop(tmp_path):
     betas = [float(x["beta"]) for x in r]
     assert betas[0] == 1.0 and betas[1] != 1.0  # refitted on each episode's held-out data
     assert all(0.0 <= float(x["coverage"]) <= 1.0 for x in r)
+
+
+def test_regret_scores_a_best_response_not_the_played_adversary():
+    """The played adversary is planted to help the agent; the ledger's robust J_r (and so
+    the regret) must be the minimum over adversaries, checked against an exhaustive
+    33 x 33 grid of affine adversaries on the true f with the same noise."""
+    from gp_rhc.algorithms import make_algorithm
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.oracles import grid_solution, parameter_grid
+    from gp_rhc.runner import Comparator, evaluate_episode, generator
+
+    cfg = load_config(TINY)
+    task = make(cfg.task, **cfg.task_options)
+    algo = make_algorithm(task, cfg, cfg.b)
+    values = torch.linspace(-4, 4, 33, dtype=torch.float64)
+    gen = generator(0, 0)
+    noise = CommonNoise.draw(task, cfg.ledger.eval_particles, generator(0, 0))
+    grid = grid_solution(
+        task,
+        algo.policy,
+        algo.adversary,
+        algo.policy.vector()[None],
+        parameter_grid(algo.adversary, values),
+        noise,
+    )
+    helpful = int(grid.J_r[0].argmax())  # the adversary that helps the agent most
+    algo.adversary.set_vector(grid.adversary_thetas[helpful])
+    traj = task.rollout(algo.policy, algo.adversary, n=1, generator=generator(9, 9))
+    row = evaluate_episode(task, algo, traj, cfg.b, Comparator(algo.policy, "self"), cfg, gen)
+    grid_min = float(grid.J_r[0].min())
+    assert row["J_r"] == pytest.approx(float(grid.J_r[0].max()))  # the played pair
+    assert row["robust_J_r"] <= grid_min + 1e-6 < row["J_r"] - 0.1
+    assert row["robust_J_r"] >= grid_min - 0.05
+    # the comparator is the same policy, scored by the same protocol: regret exactly 0
+    assert row["regret"] == 0.0 and row["oracle_J_r"] == row["robust_J_r"]
+
+
+def test_an_infeasible_oracle_is_flagged_from_config_to_figure(tmp_path, capsys):
+    """b = H = 5 asks for u = 1 at every step against the worst adversary: no policy
+    reaches it. `gp-rhc check` says so, and so do the ledger, summary.json, the RESULTS
+    table and the bounds figure."""
+    import importlib.util
+
+    from gp_rhc.cli import main
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(TINY.read_text().replace("b = 2.0", "b = 5.0"))
+    assert main(["check", str(cfg)]) == 1
+    assert "feasible: NO" in capsys.readouterr().out
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'base = "{cfg}"\nout = "{tmp_path / "out"}"\nseeds = [0]\nalgorithms = ["rhc_ucrl"]\n'
+        "audit = {particles = 2, minmax_iters = 5, lsigma_points = 50}\n"
+    )
+    assert main(["sweep", str(sweep)]) == 0
+    (cell,) = (tmp_path / "out").glob("rkhs_*")
+    summary = json.loads((cell / "summary.json").read_text())
+    assert summary["oracle_feasible"] is False and summary["oracle_robust_utility"] < 5.0
+    assert all(r["oracle_feasible"] == "False" for r in rows(cell))
+    spec = importlib.util.spec_from_file_location(
+        "summarize", Path(__file__).parents[1] / "experiments" / "summarize.py"
+    )
+    summarize = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(summarize)
+    assert "0/1 **(regret against the least-infeasible)**" in summarize.summarize(tmp_path / "out")
+    bounds = (tmp_path / "out" / "figures" / "bounds.csv").read_text()
+    assert "[oracle infeasible]" in bounds
