@@ -110,16 +110,20 @@ def group_runs(runs: list[RunData]) -> dict:
 
 
 def mean_band(series: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, mean, half-width of the 95% band = 1.96 standard errors) over seeds, on the
-    episodes every seed has; the band is zero for one seed."""
+    """(t, mean, half-width of the 95% band) over seeds, on the episodes every seed has.
+
+    The band is Student's t interval of the mean, t_{0.975, k-1} s / sqrt(k) over k
+    seeds (with 2 seeds t = 12.7, 6.5 times the normal 1.96); zero for one seed.
+    """
+    from scipy import stats
+
     n = min(len(x) for x in series)
     data = np.stack([x[:n] for x in series], 1)
     mean = data.mean(1)
-    band = (
-        1.96 * data.std(1, ddof=1) / np.sqrt(data.shape[1])
-        if data.shape[1] > 1
-        else np.zeros_like(mean)
-    )
+    k = data.shape[1]
+    if k < 2:
+        return np.arange(1, n + 1), mean, np.zeros_like(mean)
+    band = stats.t.ppf(0.975, k - 1) * data.std(1, ddof=1) / np.sqrt(k)
     return np.arange(1, n + 1), mean, band
 
 
@@ -356,16 +360,20 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
 
     fig, ax = _subplots(2, "Information gain I_T and the paper's Gamma_T")
     table: list[dict] = []
-    for label, group in group_runs(runs).items():
-        cfg, H = group[0].cfg, group[0].task.horizon
-        for axis, key in ((0, "info_gain"), (1, "Gamma")):
-            t, m, w = mean_band([r.col(key) for r in group])
-            _band(ax[axis], table, label, key, t, m, w)
+    for k, (label, group) in enumerate(group_runs(runs).items()):
+        cfg, H, color = group[0].cfg, group[0].task.horizon, f"C{k}"  # one colour a series
+        t, m_info, w = mean_band([r.col("info_gain") for r in group])
+        _band(ax[0], table, label, "info_gain", t, m_info, w, color=color)
+        t, m, w = mean_band([r.col("Gamma") for r in group])
+        _band(ax[1], table, label, "Gamma", t, m, w, color=color)
         d = group[0].task.input_dim
         n = t * H
         rate = gamma_rate(cfg["model"]["kernel"], torch.tensor(n, dtype=torch.float64), d).numpy()
-        scaled = rate * m[-1] / rate[-1] if rate[-1] > 0 else rate
-        ax[0].plot(t, scaled, ":", label=f"{label}: {cfg['model']['kernel']} rate in n = T H")
+        # the rate curve goes through I_T's last point (it is drawn on I_T's panel)
+        scaled = rate * m_info[-1] / rate[-1] if rate[-1] > 0 else rate
+        ax[0].plot(
+            t, scaled, ":", color=color, label=f"{label}: {cfg['model']['kernel']} rate in n = T H"
+        )
         table += [
             {"series": "rate", "label": label, "x": float(x), "mean": float(v), "band": 0.0}
             for x, v in zip(t, scaled, strict=True)

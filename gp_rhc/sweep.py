@@ -55,6 +55,9 @@ SWEEP_KEYS = (
 )
 
 
+UNPENALISED = ("rh_ucrl",)  # algorithms that ignore lam (they run with lam = 0)
+
+
 @dataclass(frozen=True)
 class Cell:
     """One run of the grid: its config overrides and its results folder."""
@@ -131,11 +134,20 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
     for task, algorithm, lam, (variant, extra), seed in itertools.product(
         tasks, algorithms, lams, variants.items(), seeds
     ):
-        overrides = {"task": task, "algorithm": algorithm, "lam": lam, "seed": seed}
+        # the lam the algorithm uses: RH-UCRL has no penalty, whatever the grid says
+        used = 0.0 if algorithm in UNPENALISED else lam
+        overrides = {"task": task, "algorithm": algorithm, "lam": used, "seed": seed}
+        parts = (
+            [algorithm] + ([f"lam={used:g}"] if len(lams) > 1 else []) + [variant] * bool(variant)
+        )
+        if len(parts) > 1:  # one curve per lam and per variant
+            overrides["label"] = ", ".join(parts)
         if variant:
-            overrides.update(extra, label=f"{algorithm}, {variant}")
+            overrides.update(extra, label=overrides["label"])
         load_config(base, **overrides)  # validate every cell before running any
-        name = f"{task}_{algorithm}_lam{float(lam):g}{'_' + variant if variant else ''}_s{seed}"
+        name = f"{task}_{algorithm}_lam{used:g}{'_' + variant if variant else ''}_s{seed}"
+        if any(c.out.endswith("/" + name) for c in cells):  # rh_ucrl under several lams
+            continue
         cells.append(Cell(base, overrides, str(Path(data["out"]) / name)))
     return cells, data
 

@@ -58,7 +58,9 @@ def test_every_figure_renders_with_its_series(tmp_path):
 def test_mean_band_and_loglog_slope():
     t, m, w = mean_band([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
     assert list(t) == [1, 2] and list(m) == [2.0, 3.0]
-    assert w[0] == pytest.approx(1.96 * math.sqrt(2.0) / math.sqrt(2))
+    # two seeds: Student's t with 1 degree of freedom, t_0.975 = tan(0.475 pi) = 12.706,
+    # times s / sqrt(2) = sqrt(2) / sqrt(2) (the normal 1.96 would be 6.5 times narrower)
+    assert w[0] == pytest.approx(math.tan(0.475 * math.pi))
     T = np.arange(1, 51, dtype=float)
     slope, lo, hi = fit_loglog_slope([3 * T**0.5, 2 * T**0.5 * (1 + 0.01 * np.sin(T))])
     assert slope == pytest.approx(0.5, abs=0.01) and lo <= slope <= hi

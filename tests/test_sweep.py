@@ -24,11 +24,14 @@ def sweep_file(tmp_path, **extra):
     return path
 
 
-def test_grid_has_every_combination(tmp_path):
-    cells, _ = load_sweep(sweep_file(tmp_path, lams="[0.0, 5.0]"))
-    assert len(cells) == 2 * 2 * 2
-    assert len({c.out for c in cells}) == 8
-    assert {c.overrides["lam"] for c in cells} == {0.0, 5.0}
+def test_grid_has_every_combination_and_names_the_lam_used(tmp_path):
+    cells, _ = load_sweep(sweep_file(tmp_path, lams="[1.0, 5.0]"))
+    # rhc_ucrl under each lam; rh_ucrl runs with lam = 0 whatever the grid says: once
+    assert len(cells) == 2 * (2 + 1) and len({c.out for c in cells}) == 6
+    rh = [c for c in cells if c.overrides["algorithm"] == "rh_ucrl"]
+    assert {c.overrides["lam"] for c in rh} == {0.0} and all("_lam0_" in c.name for c in rh)
+    labels = {c.overrides["label"] for c in cells}  # one curve per lam in the figures
+    assert labels == {"rhc_ucrl, lam=1", "rhc_ucrl, lam=5", "rh_ucrl, lam=0"}
 
 
 def test_local_pool_runs_then_skips_finished_cells(tmp_path, capsys):

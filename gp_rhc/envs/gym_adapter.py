@@ -84,14 +84,66 @@ class TaskEnv(gymnasium.Env):
         self._state = self.task.step(s, a, abar, self._generator())
         self._h += 1
         truncated = self._h >= self.task.horizon
-        info = {"utility": utility, "h": self._h}
+        info = {"utility": utility, "cost": 1.0 - utility, "h": self._h}
         return self._state.numpy().copy(), reward, False, truncated, info
+
+
+class SingleAgentEnv(gymnasium.Wrapper):
+    """The agent's view of a :class:`TaskEnv`: the action is the agent's alone, and the
+    adversary's comes from a chosen adversary policy.
+
+    Args:
+        env: a :class:`TaskEnv`.
+        adversary: ``"zero"`` (the box's centre), ``"random"`` (uniform in the box, from
+            the env's ``np_random``), or a callable obs [p] -> abar [qbar] (a fixed or
+            best-response adversary, e.g. a policy from :func:`gp_rhc.solvers.best_response`).
+
+    ``info`` carries ``utility``, ``cost`` (= 1 - utility) and ``adversary_action``, so
+    standard wrappers such as ``RecordEpisodeStatistics`` work unchanged.
+    """
+
+    def __init__(self, env: TaskEnv, adversary="zero") -> None:
+        if not isinstance(env, TaskEnv):
+            raise TypeError(f"`env` must be a TaskEnv, got {type(env).__name__}")
+        if not (adversary in ("zero", "random") or callable(adversary)):
+            raise ValueError(
+                f"`adversary` must be 'zero', 'random' or a callable obs -> action, "
+                f"got {adversary!r}"
+            )
+        super().__init__(env)
+        self.action_space = env.action_space.spaces[0]
+        self.adversary = adversary
+        self._obs = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._obs, info = self.env.reset(seed=seed, options=options)
+        return self._obs, info
+
+    def _adversary_action(self) -> np.ndarray:
+        box = self.env.action_space.spaces[1]
+        if self.adversary == "zero":
+            return (box.low + box.high) / 2
+        if self.adversary == "random":
+            return self.env.np_random.uniform(box.low, box.high)
+        with torch.no_grad():
+            out = self.adversary(torch.as_tensor(self._obs, dtype=torch.float64))
+        return np.asarray(out, dtype=np.float64).reshape(box.shape)
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        abar = self._adversary_action()
+        obs, reward, terminated, truncated, info = self.env.step((action, abar))
+        self._obs = obs
+        return obs, reward, terminated, truncated, {**info, "adversary_action": abar}
 
 
 class CostWrapper(gymnasium.Wrapper):
     """Safety-Gymnasium's 6-tuple step: (obs, reward, cost, terminated, truncated, info).
 
     ``cost = 1 - utility``, so a utility threshold b over H steps is a cost budget H - b.
+    Put it outermost: wrappers that expect Gymnasium's 5-tuple (``RecordEpisodeStatistics``)
+    go inside it, or read ``info["cost"]`` of the plain env instead.
     """
 
     def step(self, action):
@@ -99,9 +151,20 @@ class CostWrapper(gymnasium.Wrapper):
         return obs, reward, 1.0 - info["utility"], terminated, truncated, info
 
 
-def make_env(name: str, cost: bool = False, **overrides) -> gymnasium.Env:
-    """``gymnasium.Env`` for the task ``name``; ``cost=True`` adds the 6-tuple wrapper."""
+def make_env(name: str, cost: bool = False, adversary=None, **overrides) -> gymnasium.Env:
+    """``gymnasium.Env`` for the task ``name``.
+
+    Args:
+        name: a registered task.
+        cost: add the 6-tuple :class:`CostWrapper` (outermost).
+        adversary: None for the two-player env (actions are pairs), else the single-agent
+            view :class:`SingleAgentEnv` with this adversary ("zero", "random" or a
+            callable).
+        **overrides: the task's options.
+    """
     from gp_rhc.envs import make
 
     env = TaskEnv(make(name, **overrides))
+    if adversary is not None:
+        env = SingleAgentEnv(env, adversary)
     return CostWrapper(env) if cost else env

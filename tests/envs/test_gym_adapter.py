@@ -70,3 +70,28 @@ def test_bad_action_and_bad_task():
         env.step((np.array([1.5]), np.array([0.0])))
     with pytest.raises(TypeError, match="`task` must be a gp_rhc Task"):
         TaskEnv("linear")
+
+
+@pytest.mark.parametrize("adversary", ["zero", "random", "callable"])
+def test_single_agent_view_passes_check_env_and_records_episode_statistics(adversary):
+    import torch
+    from gymnasium.wrappers import RecordEpisodeStatistics
+
+    adv = (lambda s: torch.tanh(s[..., :2])) if adversary == "callable" else adversary
+    env = make_env("pendulum", adversary=adv, horizon=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
+    env = RecordEpisodeStatistics(make_env("pendulum", adversary=adv, horizon=5))
+    obs, _ = env.reset(seed=0)
+    total_cost, total_u = 0.0, 0.0
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.5]))
+        total_cost += info["cost"]
+        total_u += info["utility"]
+        assert env.observation_space.contains(obs)
+        assert info["cost"] == pytest.approx(1.0 - info["utility"])
+        if adversary == "zero":
+            assert np.allclose(info["adversary_action"], 0.0)
+    assert truncated and info["episode"]["l"] == 5
+    assert total_cost == pytest.approx(5 - total_u)
