@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -388,9 +390,59 @@ def run_constants(task, cfg, algo, snaps, opts: AuditOptions, gen) -> dict:
     }
 
 
-def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[list, dict]:
-    """Audit every recorded episode of a finished run; writes ``audit/lemmas.csv`` (one
-    row per episode and lemma), ``audit/constants.json`` and ``audit/summary.csv``."""
+def finished_audit(run_dir: str | Path, opts: AuditOptions) -> tuple[list, dict] | None:
+    """The audit already written in ``run_dir/audit`` when it belongs to the run's current
+    config and checkpoint and was made with the options ``opts``; else None."""
+    from gp_rhc.config import config_from_dict
+
+    run_dir = Path(run_dir)
+    try:
+        constants = json.loads((run_dir / "audit" / "constants.json").read_text())
+        cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+        state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+        with open(run_dir / "audit" / "lemmas.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, ValueError, TypeError, RuntimeError, EOFError):
+        return None
+    same = (
+        constants.get("config_hash") == config_hash(cfg.to_dict())
+        and constants.get("episodes") == state.get("episode")
+        and constants.get("options") == dataclasses.asdict(opts)
+    )
+    if not same:
+        return None
+    for r in rows:
+        r.update(
+            episode=int(r["episode"]),
+            lhs=float(r["lhs"]),
+            rhs=float(r["rhs"]),
+            log10_ratio=float(r["log10_ratio"]),
+            counted=r["counted"] == "True",
+            vacuous=r["vacuous"] == "True",
+        )
+    return rows, constants
+
+
+def audit_run(
+    run_dir: str | Path,
+    opts: AuditOptions | None = None,
+    force: bool = True,
+    progress: bool = False,
+) -> tuple[list, dict]:
+    """Audit every recorded episode of a run; writes ``audit/lemmas.csv`` (one row per
+    episode and lemma), ``audit/constants.json`` (written last, with the run's config hash
+    and the options) and ``audit/summary.csv``.
+
+    Args:
+        run_dir: the run folder.
+        opts: the audit's budget and open constants.
+        force: recompute even when a finished audit of this config, checkpoint and
+            options is on disk (``force=False`` returns that one).
+        progress: print a line per audited episode.
+
+    Returns:
+        The rows and the constants.
+    """
     from gp_rhc.config import config_from_dict
     from gp_rhc.envs import make
     from gp_rhc.metrics import Ledger
@@ -398,6 +450,10 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
 
     opts = opts or AuditOptions()
     run_dir = Path(run_dir)
+    if not force and (done := finished_audit(run_dir, opts)) is not None:
+        if progress:
+            print(f"audit {run_dir}: reusing the finished audit (--force recomputes it)")
+        return done
     for name in ("config.json", "checkpoint.pt", "episodes.csv"):
         if not (run_dir / name).exists():
             raise FileNotFoundError(f"{run_dir} is not a run folder: {name} is missing")
@@ -418,8 +474,15 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     K = run_constants(task, cfg, algo, snaps, opts, gen)
     rows, errors = [], []
     for snap in snaps:
+        t0 = time.perf_counter()
         model = rebuild_model(task, cfg, algo.model, snap)
         rows += audit_episode(task, cfg, b, snap, model, K, ledger[snap["episode"]], opts, gen)
+        if progress:
+            print(
+                f"audit {run_dir.name}: episode {snap['episode']}/{done} "
+                f"({time.perf_counter() - t0:.1f} s)",
+                flush=True,
+            )
         n0 = snap["n_data"]
         z = standardized_errors_of(task, model, algo.model.Z[n0 : n0 + task.horizon])
         errors += [
@@ -437,7 +500,7 @@ def audit_run(run_dir: str | Path, opts: AuditOptions | None = None) -> tuple[li
     constants["L_sigma"] = {str(k): v for k, v in K["L_sigma"].items()}
     # the algorithm's own lam: 0 for RH-UCRL, whose config may carry one it ignores
     constants.update(H=task.horizon, lam=algo.lam, b=b, c=opts.c, R_max=float(task.horizon))
-    constants.update(config_hash=run_hash, episodes=done)
+    constants.update(config_hash=run_hash, episodes=done, options=dataclasses.asdict(opts))
     atomic_write_text(out / "constants.json", json.dumps(constants, indent=2))  # written last
     return rows, constants
 

@@ -153,7 +153,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
     from gp_rhc.audit import AuditOptions, audit_run, format_table, summarize
 
     opts = AuditOptions(particles=args.particles)
-    rows, constants = audit_run(args.path, opts)
+    rows, constants = audit_run(args.path, opts, force=args.force, progress=True)
     print(format_table(summarize(rows)))
     keys = ("L_f", "L_r", "L_u", "L_pi", "L_pibar", "L_sigma_max", "C", "beta_T", "H", "lam")
     print("\nconstants: " + ", ".join(f"{k} = {_fmt(constants[k])}" for k in keys))
@@ -161,54 +161,81 @@ def cmd_audit(args: argparse.Namespace) -> int:
     return 0
 
 
+DESCRIPTION = """gp-rhc: a testbed that makes the theory of RHC-UCRL checkable.
+
+Run Algorithm 1 (and its baselines) on two-player tasks with known dynamics, a GP model
+of them and the ground-truth ledger (R_T, V_T against the oracle pi*), audit both sides
+of the paper's lemmas, and draw the figures. Each subcommand has its own --help."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gp-rhc", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("envs", help="list the tasks, their dimensions and Lipschitz constants")
-    p.add_argument("-v", "--verbose", action="store_true", help="say how each constant was found")
-    p.set_defaults(func=cmd_envs)
-    p = sub.add_parser(
-        "demo", help="roll out every task under fixed policies; write a table and a figure"
+    """The ``gp-rhc`` argument parser: one subcommand per job, defaults shown in --help."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="gp-rhc", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--out", type=Path, default=Path("results/demo"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, text: str, func):
+        p = sub.add_parser(
+            name, help=text, description=text[0].upper() + text[1:] + ".", formatter_class=fmt
+        )
+        p.set_defaults(func=func)
+        return p
+
+    p = command("envs", "list the tasks, their dimensions and Lipschitz constants", cmd_envs)
+    p.add_argument("-v", "--verbose", action="store_true", help="say how each constant was found")
+    p = command(
+        "demo", "roll out every task under fixed policies; write a table and a figure", cmd_demo
+    )
+    p.add_argument("--out", type=Path, default=Path("results/demo"), help="results folder")
     p.add_argument("--n", type=int, default=32, help="episodes per policy pair")
-    p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=cmd_demo)
-    p = sub.add_parser("run", help="run a TOML config (or resume a results folder)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the rollouts")
+    p = command("run", "run a TOML config into a results folder (or resume one)", cmd_run)
     p.add_argument("config", nargs="?", type=Path, help="TOML run configuration")
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
-    p.add_argument("--out", type=Path, default=None, help="results folder")
+    p.add_argument(
+        "--out", type=Path, default=None, help="results folder (results/<task>_<algorithm>_s<seed>)"
+    )
     p.add_argument("--resume", type=Path, default=None, help="continue this results folder")
     p.add_argument(
         "--overwrite",
         action="store_true",
         help="clear the results folder first (a folder holding another run is refused without it)",
     )
-    p.set_defaults(func=cmd_run)
-    p = sub.add_parser(
-        "check", help="solve a config's oracle: is b feasible, and does the constraint bind?"
+    p = command(
+        "check", "solve a config's oracle: is b feasible, and does the constraint bind?", cmd_check
     )
     p.add_argument("config", type=Path, help="TOML run configuration")
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
-    p.set_defaults(func=cmd_check)
-    p = sub.add_parser("sweep", help="run a grid of configs (seeds x algorithms x tasks x lam)")
+    p = command(
+        "sweep", "run a grid of configs (seeds x algorithms x tasks x lam), audit, plot", cmd_sweep
+    )
     p.add_argument("sweep", type=Path, help="TOML sweep file")
-    p.add_argument("--backend", choices=("local", "submitit"), default="local")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: file's)")
+    p.add_argument(
+        "--backend", choices=("local", "submitit"), default="local", help="where cells run"
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="local processes (the file's `workers`)"
+    )
     p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
     p.add_argument(
         "--keep-stale",
         action="store_true",
         help="refuse to run if a cell's folder holds another config (default: clear and rerun it)",
     )
-    p.set_defaults(func=cmd_sweep)
-    p = sub.add_parser("audit", help="evaluate both sides of each lemma on a finished run")
+    p = command(
+        "audit", "evaluate both sides of each lemma on a run (reuses a finished audit)", cmd_audit
+    )
     p.add_argument("path", type=Path, help="a run folder")
     p.add_argument("--particles", type=int, default=16, help="noise sequences per episode")
-    p.set_defaults(func=cmd_audit)
-    p = sub.add_parser("plot", help="draw the curves of a run folder or a sweep folder")
-    p.add_argument("path", type=Path)
-    p.set_defaults(func=cmd_plot)
+    p.add_argument(
+        "--force", action="store_true", help="recompute an audit that is already written"
+    )
+    p = command(
+        "plot", "draw every figure of a run folder or of the runs under a sweep folder", cmd_plot
+    )
+    p.add_argument("path", type=Path, help="a run folder or a sweep's results folder")
     return parser
 
 

@@ -428,7 +428,7 @@ def run(
             }
             atomic_save(checkpoint, out / "checkpoint.pt")
             if progress:
-                print(progress_line(row, cfg.episodes), flush=True)
+                print(f"{out.name}: {progress_line(row, cfg.episodes)}", flush=True)
         summary = {
             "config_hash": run_hash,
             "episodes": len(ledger.lines),

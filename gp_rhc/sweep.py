@@ -228,9 +228,9 @@ def run_cell(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> 
     from gp_rhc.runner import run
 
     cfg = cell.config()
-    summary = run(cfg, cell.out, overwrite=overwrite)
+    summary = run(cfg, cell.out, overwrite=overwrite, progress=True)
     if cfg.model.kind == "exact":  # audit in the worker: the figures need its constants
-        audit_run(cell.out, AuditOptions(**(audit or {})))
+        audit_run(cell.out, AuditOptions(**(audit or {})), force=False, progress=True)
     return {**summary, "cell": cell.name}
 
 

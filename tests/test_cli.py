@@ -37,8 +37,35 @@ def test_audit_and_plot_commands(tmp_path, capsys):
     assert main(["audit", str(out), "--particles", "4"]) == 0
     printed = capsys.readouterr().out
     assert "| calibration | 4 |" in printed and "beta_T =" in printed
+    assert "audit run: episode 4/4" in printed  # progress, naming the run
     assert (out / "audit" / "lemmas.csv").exists()
+    stamp = (out / "audit" / "constants.json").stat().st_mtime_ns
+    assert main(["audit", str(out), "--particles", "4"]) == 0  # the same audit: reused
+    again = capsys.readouterr().out
+    assert "reusing the finished audit" in again
+    assert again.split("reusing")[1].split("| lemma")[1] == printed.split("| lemma")[1]
+    assert (out / "audit" / "constants.json").stat().st_mtime_ns == stamp
+    assert main(["audit", str(out), "--particles", "2"]) == 0  # other options: recomputed
+    assert (out / "audit" / "constants.json").stat().st_mtime_ns != stamp
     assert main(["plot", str(out)]) == 0
     assert (out / "figures" / "bounds.png").exists()
     assert main(["audit", str(tmp_path / "nothing")]) == 2
     assert "is not a run folder" in capsys.readouterr().err
+
+
+def test_every_command_and_option_has_help_with_defaults(capsys):
+    import argparse
+
+    from gp_rhc.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert "testbed" in parser.format_help()
+    for name, p in sub.choices.items():
+        assert p.description, name
+        for action in p._actions:
+            if action.dest != "help":
+                assert action.help, (name, action.dest)
+        text = p.format_help()
+        if name == "demo":
+            assert "(default: 32)" in text
