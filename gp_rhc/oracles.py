@@ -148,13 +148,7 @@ def score_candidates(
     """Score every candidate agent by best responses (J_r and J_u, one batch each) and
     return the best as an :class:`Oracle`: the feasible one of largest robust reward, else
     the least infeasible. ``sources`` names where each candidate came from."""
-    pop = Population(candidates[0], len(candidates))
-    if pop.members is None:
-        with torch.no_grad():
-            pop.theta.copy_(torch.stack([c.vector() for c in candidates]))
-    else:
-        for member, cand in zip(pop.members, candidates, strict=True):
-            member.load_state_dict(cand.state_dict())
+    pop = Population.of(candidates)
     kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points)
     R, _ = best_responses(task, pop, adversary, "J_r", noise, **kw)
     U, _ = best_responses(task, pop, adversary, "J_u", noise, **kw)

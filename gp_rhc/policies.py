@@ -230,6 +230,18 @@ class Population(nn.Module):
             for member, theta in zip(self.members, thetas, strict=True):
                 member.set_vector(theta)
 
+    @classmethod
+    def of(cls, policies: Sequence[BoxPolicy]) -> Population:
+        """A population whose member k is (a copy of) ``policies[k]``, all of one class."""
+        pop = cls(policies[0], len(policies))
+        with torch.no_grad():
+            if pop.members is None:
+                pop.theta.copy_(torch.stack([p.vector() for p in policies]))
+            else:
+                for member, p in zip(pop.members, policies, strict=True):
+                    member.load_state_dict(p.state_dict())
+        return pop
+
     def _group(self, s: torch.Tensor) -> torch.Tensor:
         if self.members is None:
             return self._base[0].evaluate(self.theta, s)

@@ -47,8 +47,8 @@ from gp_rhc.integrity import (
 from gp_rhc.metrics import Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.models import ExactGPModel
 from gp_rhc.oracles import oracle_pi_star
-from gp_rhc.policies import adversary_policy, agent_policy
-from gp_rhc.solvers import best_response
+from gp_rhc.policies import Population, adversary_policy, agent_policy
+from gp_rhc.solvers import best_responses
 
 ORACLE_SEED = 10**6  # the stream of the oracle's draws, apart from the episodes'
 INIT_STREAM = 10**6 + 1  # the stream of the initial policies' parameters
@@ -113,26 +113,35 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     }
 
 
-def robust_values(task, policy, start, noise: CommonNoise, cfg: RunConfig, state) -> tuple:
-    """min_pibar J_r(f, policy, .) and min_pibar J_u(f, policy, .): the ledger's one
-    evaluation protocol, used alike for pi_t and pi* (same noise, same best-response
-    budget, the same restart draws from the generator state ``state``; restarts from
-    ``start``, random draws, the box's saturated corners and the grid argmin).
+def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfig, state):
+    """min_pibar J_r(f, pi, .) and min_pibar J_u(f, pi, .) for each pi of ``policies``: the
+    ledger's one evaluation protocol, used alike for pi_t and pi* (one batched best
+    response per objective: the same noise, the same budget and the same starts for every
+    policy, drawn from the generator state ``state``: ``start``, random draws, the box's
+    saturated corners and the grid argmin).
 
     Returns:
-        Two :class:`~gp_rhc.hallucination.Estimate` over the noise.
+        Per policy, the pair of :class:`~gp_rhc.hallucination.Estimate` (J_r, J_u).
     """
     L = cfg.ledger
+    pop = Population.of(policies)
     out = []
     for objective in ("J_r", "J_u"):
         gen = torch.Generator()
         gen.set_state(state)
-        kw = dict(iters=L.br_iters, restarts=L.br_restarts, generator=gen)
-        est, _ = best_response(
-            task, policy, start, objective, noise, grid_points=L.grid_points, **kw
+        est, _ = best_responses(
+            task,
+            pop,
+            start,
+            objective,
+            noise,
+            iters=L.br_iters,
+            restarts=L.br_restarts,
+            generator=gen,
+            grid_points=L.grid_points,
         )
         out.append(est)
-    return tuple(out)
+    return list(zip(*out, strict=True))
 
 
 FEASIBILITY_TOLERANCE = 1e-6  # robust J_u >= b - tolerance counts as feasible
@@ -156,7 +165,9 @@ def evaluate_episode(
     with torch.no_grad():
         J_r, J_u = true_J(task, algo.policy, algo.adversary, noise)
     state = gen.get_state()
-    robust_r, robust_u = robust_values(task, algo.policy, algo.adversary, noise, cfg, state)
+    policies = [algo.policy] + ([] if comparator is None else [comparator.policy])
+    values = robust_values(task, policies, algo.adversary, noise, cfg, state)
+    robust_r, robust_u = values[0]
     Z = traj.inputs.reshape(-1, algo.model.input_dim)
     with torch.no_grad():  # the model before this episode's data: sigma_{t-1}
         mu, sigma = algo.model.predict(Z)
@@ -165,7 +176,7 @@ def evaluate_episode(
     R, U = float(robust_r.value), float(robust_u.value)
     star = {"oracle_J_r": math.nan, "oracle_J_u": math.nan, "oracle_feasible": ""}
     if comparator is not None:
-        sr, su = robust_values(task, comparator.policy, algo.adversary, noise, cfg, state)
+        sr, su = values[1]
         star = {
             "oracle_J_r": float(sr.value),
             "oracle_J_u": float(su.value),

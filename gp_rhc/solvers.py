@@ -522,8 +522,18 @@ def best_responses(
         starts.append(_grid_argmin(task, policies, adversary, index, noise, grid_points))
     R_rand = R
     R = R + len(starts)
-    advs = Population(adversary, K * R, gen, spread, keep=K)  # member r*K + k faces pi_k
+    # member r*K + k faces pi_k; restart r starts every member at the same parameters
+    # (restart 0 at ``adversary``, then N(0, spread^2) draws), so members get equal effort
+    draws = Population(adversary, R_rand, gen, spread, keep=1)
+    advs = Population(adversary, K * R)
     with torch.no_grad():
+        for r in range(R_rand):
+            member = draws.member(r)
+            if advs.members is None:
+                advs.theta[r * K : (r + 1) * K] = member.vector()
+            else:
+                for k in range(K):
+                    advs.members[r * K + k].load_state_dict(member.state_dict())
         for j, start in enumerate(starts):
             advs.theta[(R_rand + j) * K : (R_rand + j + 1) * K] = start
     batch = noise.stacked(K * R)
