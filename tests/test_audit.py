@@ -122,13 +122,14 @@ def test_state_bind_ratio_by_hand():
 
 
 def test_transition_ratio_by_hand():
-    """On the linear task f is affine, so the ratio is ||A_cl (s - s')|| / (L ||s - s'||)."""
+    """The double integrator with constant policies: f(s) - f(s') = A (s - s') with
+    A = [[1, 0.1], [0, 1]] (dt = 0.1), so for s - s' = (0.2, -0.6) the difference is
+    (0.14, -0.6) and the ratio at L = 2 is |(0.14, -0.6)| / (2 |(0.2, -0.6)|), by hand."""
     task = make("linear", noise_std=0.0)
+    assert torch.allclose(task.A, torch.tensor([[1.0, 0.1], [0.0, 1.0]], dtype=torch.float64))
     pi, pibar = agent_policy(task), adversary_policy(task)  # constant (zero-parameter) policies
     s, s2 = torch.tensor([[0.3, -0.2]]), torch.tensor([[0.1, 0.4]])
-    with torch.no_grad():
-        diff = task._f(s, pi(s), pibar(s)) - task._f(s2, pi(s2), pibar(s2))
-    expected = float(diff.norm() / (2.0 * (s - s2).norm()))
+    expected = math.hypot(0.14, 0.6) / (2.0 * math.hypot(0.2, 0.6))
     assert 10 ** _pairwise_ratio(task, pi, pibar, s, s2, 2.0) == pytest.approx(expected)
 
 
