@@ -153,8 +153,10 @@ class RunConfig:
     ledger: LedgerConfig = field(default_factory=LedgerConfig)
 
     def __post_init__(self) -> None:
-        from gp_rhc.envs import TASKS, make
+        from gp_rhc.envs import TASKS, load_plugins, make
 
+        if self.task not in TASKS:
+            load_plugins()
         if self.task not in TASKS:
             raise ValueError(
                 f"config key `task`: unknown task {self.task!r}; one of {sorted(TASKS)}"

@@ -419,3 +419,81 @@ def test_every_algorithm_runs_audits_and_plots(tmp_path, algorithm, capsys):
     assert {"curves", "paper_style", "audit"} <= figures
     bounds = (out / "figures" / "bounds.csv").read_text()
     assert ("log10_bound_R_T" in bounds) == (algorithm != "greedy")  # not defined at beta = 0
+
+
+# -- tasks registered from outside the package ----------------------------------------
+
+
+DRIFT = """
+from gp_rhc.envs.base import Lipschitz, Task
+
+
+class Drift(Task):
+    name = "drift"
+
+    def __init__(self, horizon: int = 4, noise_std: float = 0.01, b: float = 2.0):
+        self._setup(
+            state_low=[-2.0], state_high=[2.0], action_low=[-1.0], action_high=[1.0],
+            adversary_low=[-1.0], adversary_high=[1.0], s0=[0.0],
+            horizon=horizon, noise_std=noise_std, b=b,
+        )
+        self.lipschitz = {
+            "f": Lipschitz(1.0063, "exact"), "r": Lipschitz(1.0, "exact"),
+            "u": Lipschitz(0.5, "exact"),
+        }
+
+    def _f(self, s, a, abar):
+        return s + 0.1 * a + 0.05 * abar
+
+    def _r(self, s, a, abar):
+        return 1.0 - s.abs().clamp(max=1.0)[..., 0]
+
+    def _u(self, s, a, abar):
+        return 1.0 - (s[..., 0] / 2).abs().clamp(max=1.0)
+"""
+
+
+@pytest.mark.parametrize("how", ["entry_point", "env_var"])
+def test_a_task_registered_outside_the_package_works_in_every_command(tmp_path, how):
+    """A task in a module of its own, registered by an installed entry point (a
+    dist-info folder on the path, as pip writes it) or by GP_RHC_PLUGINS, runs through
+    `run`, `--resume`, `sweep` (fresh worker processes), `audit` and `plot`."""
+    plugins = tmp_path / "site"
+    plugins.mkdir()
+    body = DRIFT
+    if how == "env_var":
+        body += "\nfrom gp_rhc.envs import register_task\nregister_task('drift', Drift)\n"
+    (plugins / "drift_plugin.py").write_text(body)
+    env = {**os.environ, "PYTHONPATH": str(plugins)}
+    if how == "entry_point":
+        info = plugins / "drift_plugin-0.1.dist-info"
+        info.mkdir()
+        (info / "METADATA").write_text("Metadata-Version: 2.1\nName: drift-plugin\nVersion: 0.1\n")
+        (info / "entry_points.txt").write_text("[gp_rhc.tasks]\ndrift = drift_plugin:Drift\n")
+    else:
+        env["GP_RHC_PLUGINS"] = "drift_plugin"
+    cfg = tmp_path / "drift.toml"
+    text = TINY.read_text().replace('task = "rkhs"', 'task = "drift"')
+    cfg.write_text(text.replace("[task_options]\nhorizon = 5\n", "[task_options]\nhorizon = 4\n"))
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'base = "{cfg}"\nout = "{tmp_path / "out"}"\nseeds = [0, 1]\nalgorithms = ["rhc_ucrl"]\n'
+        "workers = 2\naudit = {particles = 2, minmax_iters = 5, lsigma_points = 50}\n"
+    )
+    cli = [sys.executable, "-m", "gp_rhc.cli"]
+    commands = [
+        ["run", str(cfg), "--out", str(tmp_path / "one")],
+        ["run", "--resume", str(tmp_path / "one")],
+        ["audit", str(tmp_path / "one"), "--particles", "2"],
+        ["plot", str(tmp_path / "one")],
+    ]
+    if how == "entry_point":  # worker processes load plugins the same way
+        commands.append(["sweep", str(sweep)])
+    for argv in commands:
+        done = subprocess.run([*cli, *argv], env=env, capture_output=True, text=True)
+        assert done.returncode == 0, (argv, done.stderr[-2000:])
+    if how == "entry_point":
+        assert len(list((tmp_path / "out").glob("drift_rhc_ucrl_*/summary.json"))) == 2
+    no_plugin = {k: v for k, v in env.items() if k not in ("PYTHONPATH", "GP_RHC_PLUGINS")}
+    done = subprocess.run([*cli, "run", str(cfg)], env=no_plugin, capture_output=True, text=True)
+    assert done.returncode == 2 and "unknown task 'drift'" in done.stderr
