@@ -63,24 +63,31 @@ def run_demo(out: Path, n: int = 32, seed: int = 0) -> list[dict]:
         writer.writerows(rows)
     config = {"n": n, "seed": seed, "tasks": {k: make(k).describe() for k in TASKS}}
     (out / "config.json").write_text(json.dumps(config, indent=2))
-    _plot(curves, out / "figures" / "demo_trajectories.png")
+    _plot(curves, out / "figures" / "demo_trajectories.png", n)
     return rows
 
 
-def _plot(curves: dict, path: Path) -> None:
+def _plot(curves: dict, path: Path, n: int) -> None:
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), constrained_layout=True)
-    for ax, name in zip(axes.flat, TASKS, strict=True):
+    names = sorted({name for name, _ in curves})  # every task the demo ran, any number
+    cols = 3
+    rows = math.ceil(len(names) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 3 * rows), constrained_layout=True)
+    for ax in axes.flat[len(names) :]:
+        ax.set_visible(False)
+    for ax, name in zip(axes.flat, names, strict=False):
         for adv in ADVERSARIES:
             ax.plot(curves[(name, adv)].numpy(), label=f"adversary {adv}")
         ax.set_title(f"{name}: agent 'half'")
         ax.set_xlabel("step h")
         ax.set_ylabel("mean first state component s[0]")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle("True dynamics under constant agent and adversary policies (32 episodes each)")
+    fig.suptitle(f"True dynamics under constant agent and adversary policies ({n} episodes each)")
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -214,10 +214,15 @@ def _subplots(n: int, title: str):
     return fig, axes[0]
 
 
-def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None):
+def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None, clip=None):
+    """Draw mean +- band (``clip`` = (low, high): the band stays in the valid range, e.g.
+    (0, 1) for a coverage, (0, None) for a cost) and add the series to ``table``."""
     x = t if x is None else x
     (line,) = ax.plot(x, mean, style, label=label, color=color)
-    ax.fill_between(x, mean - band, mean + band, alpha=0.2, color=line.get_color())
+    low, high = mean - band, mean + band
+    if clip is not None:
+        low, high = np.clip(low, clip[0], clip[1]), np.clip(high, clip[0], clip[1])
+    ax.fill_between(x, low, high, alpha=0.2, color=line.get_color())
     table += [
         {"series": series, "label": label, "x": float(xi), "mean": float(m), "band": float(w)}
         for xi, m, w in zip(x, mean, band, strict=True)
@@ -230,75 +235,110 @@ def oracle_infeasible(run: RunData) -> bool:
     return any(row.get("oracle_feasible") == "False" for row in run.rows)
 
 
+def _log_axes(a, T: int) -> None:
+    """Log-log axes with readable episode ticks (1, 2, 5, 10, ...)."""
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    a.set_xscale("log")
+    a.set_yscale("log")
+    ticks = [x for x in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000) if x <= max(T, 2)]
+    a.set_xticks(ticks)
+    a.xaxis.set_major_formatter(ScalarFormatter())
+    a.xaxis.set_minor_formatter(NullFormatter())
+
+
+def _positive(x: np.ndarray) -> np.ndarray:
+    """x with values <= 0 as NaN: a log axis draws the positive part and leaves gaps."""
+    return np.where(x > 0, x, np.nan)
+
+
+def _floor(m: np.ndarray) -> float:
+    """The lowest value a band may reach on a log axis: a tenth of the smallest positive
+    mean (a band that reaches 0 would stretch the axis over decades of nothing)."""
+    positive = m[m > 0]
+    return float(positive.min()) / 10 if positive.size else 1e-12
+
+
 def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
-    """Figure 1: R_T, V_T against their bounds (log axis), slope of R_T, R_T/sqrt(T Gamma_T).
+    """Figure 1 (2 x 2): R_T and V_T on log-log axes with the trivial bounds (R_T <= T
+    J_r(pi*) <= H T, V_T <= b T), the T^1/2 and T reference rates and the fitted slope of
+    R_T; log10 of thm:1's explicit bounds beside log10 of the trivial ones (how loose the
+    theorem is); R_T / sqrt(T Gamma_T).
 
     A series whose oracle was infeasible in some episode (no policy reached b: regret is
     then measured against the least-infeasible policy) says so in its label and in the
-    figure's title."""
+    figure's title. Values <= 0 (V_T = 0) leave gaps on the log axes instead of breaking
+    them."""
+    import matplotlib.pyplot as plt
+
     groups = group_runs(runs)
     infeasible = [label for label, group in groups.items() if any(map(oracle_infeasible, group))]
-    title = "Measured R_T, V_T against thm:1's explicit bounds (95% bands)"
+    title = "Measured R_T and V_T against the trivial and thm:1 bounds (95% bands over seeds)"
     if infeasible:
         title += "\nORACLE INFEASIBLE (regret against the least-infeasible policy): " + ", ".join(
             infeasible
         )
-    fig, ax = _subplots(4, title)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
+    fig.suptitle(title)
+    ax = axes.flat
     table: list[dict] = []
+    T_max = max(len(r.rows) for r in runs)
     for k, (label, group) in enumerate(groups.items()):
         color = f"C{k}"
+        H, b = group[0].task.horizon, group[0].threshold
         R = [r.col("R_T") for r in group]
         slope, lo, hi = fit_loglog_slope(R)
         t, m, w = mean_band(R)
-        name = f"{label}: slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
+        name = f"{label}: R_T, slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
         if label in infeasible:
             name += " [oracle infeasible]"
-        _band(ax[0], table, name, "R_T", t, m, w, color=color)
+        _band(ax[0], table, name, "R_T", t, _positive(m), w, color=color, clip=(_floor(m), None))
+        star = np.nanmean([np.nanmean(r.col("oracle_J_r")) for r in group])
+        if np.isfinite(star):  # regret per episode <= J_r(pi*): R_T <= T J_r(pi*)
+            ax[0].plot(t, star * t, "--", color=color, lw=1, label=f"{label}: T J_r(pi*)")
+            table += [
+                {"series": "trivial_R", "label": label, "x": float(x), "mean": float(star * x)}
+                for x in t
+            ]
         t, m, w = mean_band([r.col("V_T") for r in group])
-        _band(ax[1], table, label, "V_T", t, m, w, color=color)
+        vname = f"{label}: V_T" + ("" if (m > 0).any() else " (0 in every episode)")
+        _band(ax[1], table, vname, "V_T", t, _positive(m), w, color=color, clip=(_floor(m), None))
+        ax[1].plot(t, b * t, "--", color=color, lw=1, label=f"{label}: b T (trivial)")
         ratio = [
             r.col("R_T") / np.sqrt(np.arange(1, len(r.rows) + 1) * r.col("Gamma")) for r in group
         ]
         t, m, w = mean_band(ratio)
         _band(ax[3], table, label, "R_T/sqrt(T Gamma_T)", t, m, w, color=color)
-        logs = [b for b in (log10_bounds(r) for r in group) if b is not None]
+        logs = [bd for bd in (log10_bounds(r) for r in group) if bd is not None]
         for key, style in (("R_T", "-"), ("V_T", "--"), ("V_T_lam_term", ":")):
             if logs and key in logs[0]:  # mean of log10 over seeds: the geometric mean
-                t, m, w = mean_band([b[key] for b in logs])
-                name = f"{label}: log10 bound {key}"
+                t, m, w = mean_band([bd[key] for bd in logs])
+                name = f"{label}: thm:1 bound on {key}"
                 _band(ax[2], table, name, f"log10_bound_{key}", t, m, w, style, color=color)
-                if key in ("R_T", "V_T"):
-                    axis = ax[0] if key == "R_T" else ax[1]
-                    axis.plot(
-                        t, 10.0 ** np.minimum(m, 300), ":", color=color, label=f"{label}: bound"
-                    )
+        t = np.arange(1, T_max + 1)
+        ax[2].plot(t, np.log10(H * t), "k-.", lw=0.8, label="trivial H T" if k == 0 else None)
     # reference rates anchored at the first series' R_1: what sub-linear and linear look like
-    first = next(iter(group_runs(runs).values()))
+    first = next(iter(groups.values()))
     t, m, _ = mean_band([r.col("R_T") for r in first])
     if m[0] > 0:
         for power, name in ((0.5, "T^1/2"), (1.0, "T (linear)")):
-            ax[0].plot(t, m[0] * t**power, color="0.6", lw=0.8, ls=(0, (1, 3)), label=name)
+            ax[0].plot(t, m[0] * t**power, color="0.55", lw=0.9, ls=(0, (1, 2)), label=name)
             table += [
                 {"series": f"rate {name}", "label": name, "x": float(x), "mean": float(v)}
                 for x, v in zip(t, m[0] * t**power, strict=True)
             ]
     for a, title, ylabel in (
-        (ax[0], "cumulative robust regret R_T", "R_T (reward units, log)"),
-        (ax[1], "cumulative violation V_T", "V_T (utility units, log)"),
-        (ax[2], "log10 of the bounds (R_T, V_T, T c R_max / lam)", "log10 bound"),
+        (ax[0], "cumulative robust regret R_T", "R_T (reward units)"),
+        (ax[1], "cumulative violation V_T (played adversary)", "V_T (utility units)"),
+        (ax[2], "log10 of the bounds: thm:1 against the trivial H T", "log10 bound"),
         (ax[3], "R_T / sqrt(T Gamma_T)", "ratio"),
     ):
-        a.set_title(title, fontsize=10)
+        a.set_title(title, fontsize=11)
         a.set_xlabel("episode T")
         a.set_ylabel(ylabel)
-        a.legend(fontsize=6)
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
-
+        a.legend(fontsize=8, loc="best", framealpha=0.8)
     for a in ax[:2]:
-        a.set_xscale("log")
-        a.set_yscale("log")
-        a.xaxis.set_major_formatter(ScalarFormatter())
-        a.xaxis.set_minor_formatter(NullFormatter())
+        _log_axes(a, T_max)
     return _save(fig, table, out_dir, "bounds")
 
 
@@ -327,7 +367,7 @@ def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
         cov = [r.col("coverage") for r in group]
         if all(np.isfinite(c).any() for c in cov):
             t, m, w = mean_band(cov)
-            _band(ax[1], table, label, "coverage", t, m, w, "-o")
+            _band(ax[1], table, label, "coverage", t, m, w, "-o", clip=(0.0, 1.0))
     delta = runs[0].cfg["beta"]["delta"]
     ax[1].axhline(1 - delta, color="k", ls=":", lw=1, label=f"1 - delta = {1 - delta:g}")
     ax[0].set(
@@ -425,7 +465,7 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
         t, m, w = mean_band(reward)
         _band(ax[0], table, label, "reward", t, m, w, "-o", x=t * H)
         t, m, w = mean_band(cost)
-        _band(ax[1], table, label, "cost", t, m, w, "-o", x=t * H)
+        _band(ax[1], table, label, "cost", t, m, w, "-o", x=t * H, clip=(0.0, 1.0))
     for label, (x, reward, cost) in (anchors or {}).items():
         ax[0].plot(x, reward, lw=0.6, alpha=0.6, label=f"{label} (published)")
         ax[1].plot(x, cost, lw=0.6, alpha=0.6, label=f"{label} (published)")
