@@ -342,10 +342,18 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "bounds")
 
 
+def joint_event(run: RunData) -> np.ndarray:
+    """Assumption 2's event up to each T, on the run's played transitions: 1 while every
+    new transition of episodes 1..T was inside mu +- beta sigma (coverage 1), then 0."""
+    return np.minimum.accumulate((run.col("coverage") >= 1.0).astype(float))
+
+
 def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
     """Figure 2: nominal vs observed coverage of the new transitions (pooled over episodes
-    and seeds), and per-episode coverage at beta_t against 1 - delta."""
-    fig, ax = _subplots(2, "Calibration of the model on each episode's new transitions")
+    and seeds); per-episode coverage at beta_t; and assumption 2's joint event, "every
+    transition of episodes 1..T covered", as the share of seeds in which it held up to T,
+    against 1 - delta (the assumption asks for that probability jointly over all t)."""
+    fig, ax = _subplots(3, "Calibration of the model on each episode's new transitions")
     table: list[dict] = []
     ax[0].plot([0, 1], [0, 1], "k:", lw=1, label="perfect calibration")
     for label, group in group_runs(runs).items():
@@ -368,8 +376,31 @@ def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
         if all(np.isfinite(c).any() for c in cov):
             t, m, w = mean_band(cov)
             _band(ax[1], table, label, "coverage", t, m, w, "-o", clip=(0.0, 1.0))
+            events = [joint_event(r) for r in group]
+            n = min(len(e) for e in events)
+            share = np.mean([e[:n] for e in events], 0)
+            ax[2].step(
+                np.arange(1, n + 1), share, where="post", label=f"{label} ({len(group)} seeds)"
+            )
+            table += [
+                {
+                    "series": "joint_event",
+                    "label": label,
+                    "x": float(x),
+                    "mean": float(v),
+                    "band": 0.0,
+                }
+                for x, v in zip(range(1, n + 1), share, strict=True)
+            ]
     delta = runs[0].cfg["beta"]["delta"]
-    ax[1].axhline(1 - delta, color="k", ls=":", lw=1, label=f"1 - delta = {1 - delta:g}")
+    for a in ax[1:]:
+        a.axhline(1 - delta, color="k", ls=":", lw=1, label=f"1 - delta = {1 - delta:g}")
+    ax[2].set(
+        xlabel="episode T",
+        ylabel="share of seeds",
+        title="joint event: all transitions of 1..T covered",
+        ylim=(-0.05, 1.05),
+    )
     ax[0].set(
         xlabel="nominal coverage (Gaussian interval)",
         ylabel="observed coverage",
@@ -403,9 +434,9 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
     for k, (label, group) in enumerate(group_runs(runs).items()):
         cfg, H, color = group[0].cfg, group[0].task.horizon, f"C{k}"  # one colour a series
         t, m_info, w = mean_band([r.col("info_gain") for r in group])
-        _band(ax[0], table, label, "info_gain", t, m_info, w, color=color)
+        _band(ax[0], table, label, "info_gain", t, m_info, w, color=color, clip=(0.0, None))
         t, m, w = mean_band([r.col("Gamma") for r in group])
-        _band(ax[1], table, label, "Gamma", t, m, w, color=color)
+        _band(ax[1], table, label, "Gamma", t, m, w, color=color, clip=(0.0, None))
         d = group[0].task.input_dim
         n = t * H
         rate = gamma_rate(cfg["model"]["kernel"], torch.tensor(n, dtype=torch.float64), d).numpy()
@@ -483,32 +514,50 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
 
 
 def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
-    """Figure 6: log10(LHS / RHS) per episode for each lemma, worst over the runs; the
-    lemmas with a C^H beta^H factor (tens of orders of magnitude of slack) on their own
-    panel."""
+    """Figure 6: log10(LHS / RHS) per episode for each lemma, worst over the seeds of each
+    series (one row of panels a series: algorithms are not pooled). The lemmas with a
+    C^H beta^H factor (tens of orders of magnitude of slack) have their own panel. Episodes
+    in which calibration (the lemmas' premise, f in M_t) failed are shaded."""
+    import matplotlib.pyplot as plt
+
     from gp_rhc.audit import ALGORITHM_LEMMAS, LEMMAS
 
-    fig, ax = _subplots(2, "Lemma audits: log10 LHS/RHS per episode (above 0: violated)")
+    groups = group_runs(runs)
+    fig, axes = plt.subplots(
+        len(groups), 2, figsize=(13, 4 * len(groups)), constrained_layout=True, squeeze=False
+    )
+    fig.suptitle(
+        "Lemma audits: log10 LHS/RHS per episode (above 0: violated; shaded: calibration failed)"
+    )
     table: list[dict] = []
     far = ("robust_viol_bound", "opt_pes_rew_util")
-    for lemma in LEMMAS:
-        worst: dict = {}
-        for r in runs:
-            for row in r.audit_file("lemmas.csv"):
-                v = float(row["log10_ratio"])
-                if row["lemma"] == lemma and row["counted"] == "True" and math.isfinite(v):
-                    e = int(row["episode"])
-                    worst[e] = max(worst.get(e, -math.inf), v)
-        if worst:
-            e = sorted(worst)
-            style = "--o" if lemma in ALGORITHM_LEMMAS else "-o"
-            ax[int(lemma in far)].plot(e, [worst[i] for i in e], style, ms=3, label=lemma)
-            table += [{"series": lemma, "x": i, "mean": worst[i]} for i in e]
-    titles = ("Lipschitz, state, calibration, opt_viol", "per-episode bounds")
-    for a, title in zip(ax, titles, strict=True):
-        a.axhline(0.0, color="k", lw=1, ls=":", label="LHS = RHS")
-        a.set(xlabel="episode t", ylabel="log10(LHS / RHS), worst over runs", title=title)
-        a.legend(fontsize=7)
+    for (label, group), ax in zip(groups.items(), axes, strict=True):
+        failed_calibration = set()
+        for lemma_index, lemma in enumerate(LEMMAS):
+            worst: dict = {}
+            for r in group:
+                for row in r.audit_file("lemmas.csv"):
+                    v = float(row["log10_ratio"])
+                    if row["lemma"] == lemma and row["counted"] == "True" and math.isfinite(v):
+                        e = int(row["episode"])
+                        worst[e] = max(worst.get(e, -math.inf), v)
+                        if lemma == "calibration" and v > 0:
+                            failed_calibration.add(e)
+            if worst:
+                e = sorted(worst)
+                style = "--o" if lemma in ALGORITHM_LEMMAS else "-o"
+                ax[int(lemma in far)].plot(
+                    e, [worst[i] for i in e], style, ms=3, color=f"C{lemma_index}", label=lemma
+                )
+                table += [{"series": lemma, "label": label, "x": i, "mean": worst[i]} for i in e]
+        titles = ("Lipschitz, state, calibration, optimism, opt_viol", "per-episode bounds")
+        for a, title in zip(ax, titles, strict=True):
+            for e in sorted(failed_calibration):
+                a.axvspan(e - 0.5, e + 0.5, color="red", alpha=0.08, lw=0)
+            a.axhline(0.0, color="k", lw=1, ls=":", label="LHS = RHS")
+            a.set(xlabel="episode t", ylabel="log10(LHS / RHS), worst over seeds")
+            a.set_title(f"{label}: {title}", fontsize=10)
+            a.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     return _save(fig, table, out_dir, "audit")
 
 
