@@ -25,7 +25,12 @@ plugins:
         python:
           paths: ["."]
           options:
-            docstring_style: null
+            docstring_style: google
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_signature_annotations: true
+            separate_signature: true
             show_source: false
             members_order: source
             show_root_heading: true

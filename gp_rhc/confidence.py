@@ -36,7 +36,8 @@ def igp_ucb_beta(
     """IGP-UCB (Chowdhury-Gopalan 2017, Thm 2): B + R sqrt(2 (gamma_{t-1} + 1 + ln(p / delta))).
 
     Valid for a posterior computed with regulariser lam = 1 + 2/T (see
-    :func:`igp_ucb_regulariser`); ``gamma`` is the information gain of the data so far
+    [`igp_ucb_regulariser`][gp_rhc.confidence.igp_ucb_regulariser]); ``gamma`` is the information
+    gain of the data so far
     under that regulariser, a plug-in for (and lower than) the maximum gamma_{t-1}. The
     union bound over the p outputs replaces ln(1/delta) by ln(p/delta).
     """
@@ -62,7 +63,8 @@ class BetaSchedule:
 
 
 class RKHSBeta(BetaSchedule):
-    """:func:`rkhs_beta` with the model's noise variance and realized information gain."""
+    """[`rkhs_beta`][gp_rhc.confidence.rkhs_beta] with the model's noise variance and realized
+    information gain."""
 
     name = "rkhs"
 
@@ -76,7 +78,8 @@ class RKHSBeta(BetaSchedule):
 
 
 class IGPUCBBeta(BetaSchedule):
-    """:func:`igp_ucb_beta`; refuses a model whose noise variance is not 1 + 2/T."""
+    """[`igp_ucb_beta`][gp_rhc.confidence.igp_ucb_beta]; refuses a model whose noise variance is
+    not 1 + 2/T."""
 
     name = "igp_ucb"
 
@@ -111,8 +114,9 @@ class ConstantBeta(BetaSchedule):
 class RecalibratedBeta(BetaSchedule):
     """The smallest beta reaching ``target`` joint coverage on held-out transitions.
 
-    Call :meth:`fit` with held-out inputs and their true state differences; until then
-    ``value`` (default 1) is used. See :func:`gp_rhc.calibration.recalibrate_beta`.
+    Call `fit` with held-out inputs and their true state
+    differences; until then
+    ``value`` (default 1) is used. See [`recalibrate_beta`][gp_rhc.calibration.recalibrate_beta].
     """
 
     name = "recalibrated"

@@ -44,14 +44,15 @@ BIG = 1e6  # the largest value a scale, rate or weight may take (1e308 overflows
 def setting(
     default=dataclasses.MISSING, low=None, high=None, low_open=False, high_open=False, doc: str = ""
 ):
-    """A config field with its allowed range (checked on load by :func:`check_ranges`)
+    """A config field with its allowed range (checked on load by
+    [`check_ranges`][gp_rhc.config.check_ranges])
     and a one-line description."""
     meta = {"low": low, "high": high, "low_open": low_open, "high_open": high_open, "doc": doc}
     return field(default=default, metadata=meta)
 
 
 def check_ranges(section, where: str = "") -> None:
-    """Check every field of a config dataclass against its :func:`setting` range.
+    """Check every field of a config dataclass against its [`setting`][gp_rhc.config.setting] range.
 
     Raises:
         ValueError: naming the config key, the allowed range and the value given.

@@ -1,12 +1,16 @@
 """A results folder's identity and ownership: config hashes, locks, atomic files.
 
-A run folder belongs to one configuration, named by :func:`config_hash` (the SHA-256 of
+A run folder belongs to one configuration, named by [`config_hash`][gp_rhc.integrity.config_hash]
+(the SHA-256 of
 its canonical JSON). Every cached artefact in it (``checkpoint.pt``, ``oracle.pt``,
 ``played/*.pt``, ``summary.json``, ``audit/constants.json``) carries that hash and is
 rejected when it does not match, so a reused folder can never mix two runs. One process
-at a time owns a folder through :class:`FolderLock` (``.lock``: pid, host and start time;
+at a time owns a folder through [`FolderLock`][gp_rhc.integrity.FolderLock] (``.lock``: pid, host
+and start time;
 a lock whose process is gone on this host is stale and taken over). Files are replaced by
-writing a temporary file and renaming it (:func:`atomic_write_text`, :func:`atomic_save`),
+writing a temporary file and renaming it
+([`atomic_write_text`][gp_rhc.integrity.atomic_write_text],
+[`atomic_save`][gp_rhc.integrity.atomic_save]),
 so a kill leaves either the old file or the new one, never half of one.
 """
 
@@ -84,7 +88,8 @@ def load_artifact(path: str | Path, what: str, expected_hash: str | None = None)
     Args:
         path: the file (``checkpoint.pt``, ``oracle.pt``, ``played/episode_0003.pt``).
         what: a few words for the messages ("the checkpoint").
-        expected_hash: the run's :func:`config_hash`; ``None`` skips the check.
+        expected_hash: the run's [`config_hash`][gp_rhc.integrity.config_hash]; ``None``
+            skips the check.
 
     Returns:
         The record (a dict).
@@ -129,7 +134,7 @@ class FolderLock:
     The lock file is created with ``O_EXCL``, so two processes can never both hold it. A
     lock left by a process that no longer exists on this host is stale and is taken
     over; a live owner (or one on another host, which cannot be checked) is an
-    :class:`IntegrityError` that names it.
+    [`IntegrityError`][gp_rhc.integrity.IntegrityError] that names it.
 
     Example:
         >>> with FolderLock(out):
@@ -148,7 +153,8 @@ class FolderLock:
             return None
 
     def acquire(self) -> FolderLock:
-        """Take the lock (taking over a stale one) or raise :class:`IntegrityError`."""
+        """Take the lock (taking over a stale one) or raise
+        [`IntegrityError`][gp_rhc.integrity.IntegrityError]."""
         me = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
         for _ in range(3):
             try:

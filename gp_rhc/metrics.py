@@ -67,7 +67,8 @@ class Ledger:
 
     The ledger keeps the exact text of every row it wrote (``lines``), so a checkpoint
     can record which rows it covers and a resume can check the file against them
-    (:func:`verify_rows`). A new ledger, or one continued from a checkpoint, replaces
+    ([`verify_rows`][gp_rhc.metrics.verify_rows]). A new ledger, or one continued from a
+    checkpoint, replaces
     the file atomically (temporary file, then rename): a kill at any moment leaves either
     the old rows or the new ones.
     """
@@ -119,7 +120,8 @@ class Ledger:
 
 
 def format_row(row: dict) -> str:
-    """One ledger row as a CSV line (no line terminator), columns in :data:`COLUMNS` order."""
+    """One ledger row as a CSV line (no line terminator), columns in
+    `COLUMNS` order."""
     buf = io.StringIO()
     csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n").writerow(row)
     return buf.getvalue()[:-1]
@@ -138,7 +140,7 @@ def verify_rows(path: Path, lines: list[str]) -> tuple[list[str], str]:
 
     Args:
         path: the run's ``episodes.csv``.
-        lines: the rows the checkpoint covers, as written (:attr:`Ledger.lines`).
+        lines: the rows the checkpoint covers, as written (``Ledger.lines``).
 
     Returns:
         The verified rows (``lines``), and a note of what was dropped or repaired ("" if

@@ -82,7 +82,8 @@ def oracle_pi_star(
     every agent ascends its own J_r(pi, pibar_r) - penalty [b - J_u(pi, pibar_u)]_+ one step
     after ``inner`` steps of its adversaries (pibar_r descending J_r, pibar_u descending
     J_u). Where both classes are affine with at most 2 parameters and ``grid_points > 0``,
-    the exact grid solution (:func:`grid_candidates`: ``grid_points`` values per
+    the exact grid solution ([`grid_candidates`][gp_rhc.oracles.grid_candidates]: ``grid_points``
+    values per
     parameter on [-4, 4], refined locally) adds its best candidates, and the best
     responses also start from each candidate's best grid adversary. Every candidate is then
     scored by best responses
@@ -146,7 +147,8 @@ def score_candidates(
     grid_points: int = 0,
 ) -> Oracle:
     """Score every candidate agent by best responses (J_r and J_u, one batch each) and
-    return the best as an :class:`Oracle`: the feasible one of largest robust reward, else
+    return the best as an [`Oracle`][gp_rhc.oracles.Oracle]: the feasible one of largest robust
+    reward, else
     the least infeasible. ``sources`` names where each candidate came from."""
     pop = Population.of(candidates)
     kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points)
@@ -183,11 +185,13 @@ def grid_candidates(
     """The best agent parameters of the exact grid solution of eqn:opt, refined locally.
 
     A grid of ``points`` values per parameter on [-4, 4] for both players; both inner
-    minima and the constrained maximum are solved exactly on it (:class:`GridSolution`).
+    minima and the constrained maximum are solved exactly on it
+    ([`GridSolution`][gp_rhc.oracles.GridSolution]).
     Around its pi*, a second grid of ``fine_points`` values per parameter spans one coarse
     step either side.
     Returns the ``top`` agents of each grid (feasible ones by robust reward first, then
-    the rest by robust utility), [P] each: candidates for :func:`score_candidates`, whose
+    the rest by robust utility), [P] each: candidates for
+    [`score_candidates`][gp_rhc.oracles.score_candidates], whose
     best responses can only lower the grid's inner minima.
     """
     values = torch.linspace(-4.0, 4.0, points, dtype=torch.float64)
@@ -272,7 +276,8 @@ def grid_solution(
             than one batch of 83,521 pairs).
 
     Returns:
-        The :class:`GridSolution` with J_r, J_u [Ka, Kb] (means over the noise).
+        The [`GridSolution`][gp_rhc.oracles.GridSolution] with J_r, J_u [Ka, Kb] (means over the
+        noise).
     """
     Ka, Kb = len(agent_thetas), len(adversary_thetas)
     step = max(1, chunk // Kb)  # agents per batch

@@ -631,7 +631,7 @@ def plot_all(
 
 def run_folders(path: str | Path) -> list:
     """The run folders (with config.json and episodes.csv) at ``path`` or one level below,
-    as cells for :func:`plot_curves`."""
+    as cells for [`plot_curves`][gp_rhc.plotting.plot_curves]."""
     import json
 
     from gp_rhc.sweep import Cell

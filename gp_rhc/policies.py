@@ -54,7 +54,8 @@ class BoxPolicy(nn.Module):
         return torch.cat([p.detach().reshape(-1) for p in self.parameters()])
 
     def set_vector(self, v: torch.Tensor) -> None:
-        """Load parameters from a flat vector laid out as :meth:`vector`."""
+        """Load parameters from a flat vector laid out as
+        [`vector`][gp_rhc.policies.BoxPolicy.vector]."""
         v = torch.as_tensor(v, dtype=torch.float64).reshape(-1)
         total = sum(p.numel() for p in self.parameters())
         if v.numel() != total:
@@ -109,7 +110,8 @@ class AffinePolicy(BoxPolicy):
 
     def evaluate(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """The policy at K parameter vectors at once: theta [K, P] (layout of
-        :meth:`vector`), x [K, ..., d] -> [K, ..., q]. For grid searches."""
+        [`vector`][gp_rhc.policies.BoxPolicy.vector]), x [K, ..., d] -> [K, ..., q]. For grid
+        searches."""
         K, q, f = theta.shape[0], self.output_dim, len(self.features)
         W = theta[:, : q * f].reshape(K, q, f)
         c = theta[:, q * f :].reshape(K, *([1] * (x.dim() - 2)), q)

@@ -1,11 +1,11 @@
 """Episodes, persistence and resume: one results folder a run, owned by one process.
 
-``run(config, out)`` takes the folder's lock (:class:`~gp_rhc.integrity.FolderLock`),
+``run(config, out)`` takes the folder's lock ([`FolderLock`][gp_rhc.integrity.FolderLock]),
 writes ``config.json``, appends ``episodes.csv`` after every episode, checkpoints the
 algorithm (GP data and factor, policies, etas), the ledger's totals and the exact rows
 it covers to ``checkpoint.pt``, caches the oracle pi* in ``oracle.pt`` and ends with
 ``summary.json``. Every record carries the run's config hash
-(:func:`~gp_rhc.integrity.config_hash`) and is rejected when it belongs to another
+([`config_hash`][gp_rhc.integrity.config_hash]) and is rejected when it belongs to another
 config. Every random draw of episode t comes from a generator seeded by (seed, t), so a
 resume after a crash, even a SIGKILL mid-episode, continues from the last checkpoint and
 ends with the same numbers as an uninterrupted run.
@@ -84,7 +84,8 @@ def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> d
 
 def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     """Solve pi* for the run config ``cfg`` (no caching): the fields of
-    :func:`oracle_record`, and ``max_robust_utility`` (the largest robust utility of any
+    [`oracle_record`][gp_rhc.runner.oracle_record], and ``max_robust_utility`` (the largest robust
+    utility of any
     candidate: the margin by which b is feasible at all)."""
     gen = generator(cfg.seed, ORACLE_SEED)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
@@ -121,7 +122,7 @@ def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfi
     saturated corners and the grid argmin).
 
     Returns:
-        Per policy, the pair of :class:`~gp_rhc.hallucination.Estimate` (J_r, J_u).
+        Per policy, the pair of [`Estimate`][gp_rhc.hallucination.Estimate] (J_r, J_u).
     """
     L = cfg.ledger
     pop = Population.of(policies)
@@ -322,8 +323,8 @@ def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrit
 
     Fresh: the folder is empty (or ``overwrite`` cleared it). Continued: its
     ``config.json`` equals ``cfg``, and the checkpoint, made with the same config, covers
-    exactly the first rows of ``episodes.csv`` (:func:`~gp_rhc.metrics.verify_rows`).
-    Anything else is refused with an :class:`~gp_rhc.integrity.IntegrityError`.
+    exactly the first rows of ``episodes.csv`` ([`verify_rows`][gp_rhc.metrics.verify_rows]).
+    Anything else is refused with an [`IntegrityError`][gp_rhc.integrity.IntegrityError].
     """
     cfg_dict = json.loads(json.dumps(cfg.to_dict()))
     contents = [p for p in out.iterdir() if p.name != LOCK_NAME]
@@ -479,7 +480,8 @@ def oracle_summary(record: dict | None) -> dict:
 
 
 def regret_causes(path: Path) -> dict:
-    """Episodes of negative regret in ``episodes.csv``, by cause (see :func:`regret_cause`)."""
+    """Episodes of negative regret in ``episodes.csv``, by cause (see
+    [`regret_cause`][gp_rhc.runner.regret_cause])."""
     rows = Ledger.read(path)
     return {
         "episodes_oracle_beaten": [

@@ -267,7 +267,8 @@ def solve_line10(
     """Line 10: pibar_t in argmin_pibar ( J_r^(p)(pi_t, .) - lam [b - J_u^(p)(pi_t, .)]_+ ).
 
     ``policy`` (pi_t) is fixed; ``adversary`` descends L and the pessimistic etas descend
-    their own objectives (J^(p)_g = min_eta J_g). Options as :func:`solve_line9`; with
+    their own objectives (J^(p)_g = min_eta J_g). Options as
+    [`solve_line9`][gp_rhc.solvers.solve_line9]; with
     ``restarts`` the smallest final L wins.
     """
     return _run_program(10, hm, policy, adversary, lam, b, etas, eta_mode, **kw)
@@ -367,7 +368,8 @@ def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fres
 
     Line 9 (max over pi of min over pibar): every candidate pi_r is scored against the
     union of all restarts' adversaries, each pair with J_g taken over the union of the
-    restarts' etas (:func:`union_value`), and against a fresh adversary that descends the
+    restarts' etas ([`union_value`][gp_rhc.solvers.union_value]), and against a fresh adversary
+    that descends the
     program from the best of those (a best response in the model); its score is the
     smallest of these values, and the largest score wins. (Keeping "the largest final L",
     each restart scored against its own adversary, picks the restart whose adversary
@@ -381,7 +383,8 @@ def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fres
         program: ``lam``, ``b``, ``joint``, ``objective`` and ``sense`` (+1 optimistic
             etas, -1 pessimistic).
         fixed_adversary: line 9 of the nominal baseline (no adversary player).
-        lr, fresh_iters: the fresh best response's step size and steps (0: none).
+        lr: the fresh best response's step size.
+        fresh_iters: the fresh best response's steps (0: none).
 
     Returns:
         (result, (pi, adv, etas)) of the winner, with ``result.objective`` its score.
@@ -495,7 +498,7 @@ def best_responses(
     grid_points: int = 0,
 ) -> tuple[list[Estimate], list[BoxPolicy]]:
     """min_pibar J_g(f, pi_k, pibar) on the TRUE dynamics for each member pi_k of a
-    :class:`~gp_rhc.policies.Population`, g in {"J_r", "J_u"}, all in one batched rollout.
+    [`Population`][gp_rhc.policies.Population], g in {"J_r", "J_u"}, all in one batched rollout.
 
     Each member gets ``restarts`` adversaries, one from ``adversary``'s parameters and
     the rest drawn N(0, spread^2), plus (for an affine adversary, ``corners=True``) one at
@@ -579,7 +582,8 @@ def _grid_argmin(task, policies, adversary, index: int, noise, points: int) -> t
 def best_response(
     task, policy: BoxPolicy, adversary: BoxPolicy, objective: str, noise: CommonNoise, **kw
 ) -> tuple[Estimate, BoxPolicy]:
-    """min_pibar J_g(f, pi, pibar) on the true f for one fixed pi (see :func:`best_responses`)."""
+    """min_pibar J_g(f, pi, pibar) on the true f for one fixed pi (see
+    [`best_responses`][gp_rhc.solvers.best_responses])."""
     from gp_rhc.policies import Population
 
     (est,), (adv,) = best_responses(task, Population(policy, 1), adversary, objective, noise, **kw)

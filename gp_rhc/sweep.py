@@ -15,7 +15,7 @@ Optional keys: ``variants`` (a table of named config overrides, e.g.
 labels its runs in the figures), ``figures`` (the figures' folder, relative to the
 working directory; ``out/figures`` by default) and ``anchors`` (published curves for the
 paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``) and
-``audit`` (a table of :class:`~gp_rhc.audit.AuditOptions` fields, e.g. ``audit =
+``audit`` (a table of [`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g. ``audit =
 {particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
@@ -222,7 +222,7 @@ def finished(cell: Cell) -> bool:
 
 def run_cell(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> dict:
     """Run one cell (pure in its inputs: the config file, the overrides, the folder) and
-    audit it; ``audit`` holds :class:`~gp_rhc.audit.AuditOptions` fields; ``overwrite``
+    audit it; ``audit`` holds [`AuditOptions`][gp_rhc.audit.AuditOptions] fields; ``overwrite``
     clears a stale folder first."""
     from gp_rhc.audit import AuditOptions, audit_run
     from gp_rhc.runner import run

@@ -6,7 +6,7 @@ every command (``run``, ``sweep`` and its worker processes, ``plot``, ``audit``)
 - an installed package declares an entry point in the group ``gp_rhc.tasks``
   (``[project.entry-points."gp_rhc.tasks"] drift = "my_pkg.tasks:Drift"``), or
 - a module named in the environment variable ``GP_RHC_PLUGINS`` (comma-separated module
-  names on ``sys.path``) calls :func:`register_task` when it is imported.
+  names on ``sys.path``) calls `register_task` when it is imported.
 
 Plugins are loaded the first time a name is not found among the built-in tasks.
 """
@@ -44,7 +44,7 @@ def register_task(name: str, cls: type[Task]) -> type[Task]:
 
     Args:
         name: the registry name; a built-in name cannot be replaced.
-        cls: a subclass of :class:`~gp_rhc.envs.base.Task`.
+        cls: a subclass of [`Task`][gp_rhc.envs.base.Task].
 
     Returns:
         ``cls``, so the call can decorate the class's module-level definition.

@@ -71,7 +71,7 @@ class Trajectory:
 class Task:
     """Base class of the two-player tasks; subclasses implement ``_f``, ``_r`` and ``_u``.
 
-    Subclasses set, in ``__init__``, through :meth:`_setup`: dimensions, boxes, ``s0``,
+    Subclasses set, in ``__init__``, through `_setup`: dimensions, boxes, ``s0``,
     the initial-state box, ``horizon``, ``noise_std``, the default threshold ``b`` and
     the Lipschitz records. The state box is the operating region: it is where numerical
     Lipschitz estimates are taken and what the Gymnasium adapter reports.
@@ -189,7 +189,8 @@ class Task:
         """Sample n true episodes of H steps, a_h = policy(s_h) and abar_h = adversary(s_h).
 
         ``s0`` ([n, p] or [p]) overrides the task's initial state; by default the
-        episodes start from :meth:`initial_state`. The rollout is differentiable in the
+        episodes start from [`initial_state`][gp_rhc.envs.base.Task.initial_state]. The rollout is
+        differentiable in the
         policies' parameters.
         """
         require_int("n", n)

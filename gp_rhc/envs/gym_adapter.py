@@ -25,7 +25,7 @@ def _box(low: torch.Tensor, high: torch.Tensor) -> spaces.Box:
 
 
 class TaskEnv(gymnasium.Env):
-    """A :class:`~gp_rhc.envs.base.Task` behind the Gymnasium API."""
+    """A [`Task`][gp_rhc.envs.base.Task] behind the Gymnasium API."""
 
     metadata = {"render_modes": []}
 
@@ -89,14 +89,15 @@ class TaskEnv(gymnasium.Env):
 
 
 class SingleAgentEnv(gymnasium.Wrapper):
-    """The agent's view of a :class:`TaskEnv`: the action is the agent's alone, and the
+    """The agent's view of a `TaskEnv`: the action is the agent's alone, and the
     adversary's comes from a chosen adversary policy.
 
     Args:
-        env: a :class:`TaskEnv`.
+        env: a `TaskEnv`.
         adversary: ``"zero"`` (the box's centre), ``"random"`` (uniform in the box, from
             the env's ``np_random``), or a callable obs [p] -> abar [qbar] (a fixed or
-            best-response adversary, e.g. a policy from :func:`gp_rhc.solvers.best_response`).
+            best-response adversary, e.g. a policy from
+            [`best_response`][gp_rhc.solvers.best_response]).
 
     ``info`` carries ``utility``, ``cost`` (= 1 - utility) and ``adversary_action``, so
     standard wrappers such as ``RecordEpisodeStatistics`` work unchanged.
@@ -156,9 +157,9 @@ def make_env(name: str, cost: bool = False, adversary=None, **overrides) -> gymn
 
     Args:
         name: a registered task.
-        cost: add the 6-tuple :class:`CostWrapper` (outermost).
+        cost: add the 6-tuple `CostWrapper` (outermost).
         adversary: None for the two-player env (actions are pairs), else the single-agent
-            view :class:`SingleAgentEnv` with this adversary ("zero", "random" or a
+            view `SingleAgentEnv` with this adversary ("zero", "random" or a
             callable).
         **overrides: the task's options.
     """

@@ -21,8 +21,8 @@ Variants:
   ``experiments/anchors/README.md``): random start as Gymnasium draws it
   (th ~ U[-pi, pi], thdot ~ U[-1, 1]), H = 200, no process noise, per-step cost
   1[|wrap(th)| > 0.5] (utility 1 - cost, not Lipschitz) with budget 60, so b = 140.
-  Its logged reward 20 * sum(-c / 50) and cost are recovered by :meth:`logged_reward` and
-  :meth:`logged_cost`. ``smooth_cost=True`` plans on u = sigmoid((0.5 - |wrap th|) /
+  Its logged reward 20 * sum(-c / 50) and cost are recovered by `logged_reward` and
+  `logged_cost`. ``smooth_cost=True`` plans on u = sigmoid((0.5 - |wrap th|) /
   utility_temperature) instead (Lipschitz, with a gradient); the logged cost stays the
   indicator count.
 """

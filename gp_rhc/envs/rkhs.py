@@ -101,7 +101,7 @@ class RKHSWorldTask(Task):
         return self.outputscale * torch.exp(-0.5 * d2 / self.lengthscale**2)
 
     def gpytorch_kernel(self):
-        """A gpytorch ScaleKernel(RBFKernel) equal to :meth:`kernel`, one copy per output.
+        """A gpytorch ScaleKernel(RBFKernel) equal to `kernel`, one copy per output.
 
         Its batch shape is [state_dim], the layout of one GP per state dimension.
         """

@@ -14,7 +14,7 @@ def bump(x: torch.Tensor, center: torch.Tensor | float, width: float) -> torch.T
 
 
 def bump_lipschitz(width: float) -> float:
-    """Exact Lipschitz constant of :func:`bump`: max_r (r / w^2) exp(-r^2 / 2w^2) = e^{-1/2} / w."""
+    """Exact Lipschitz constant of `bump`: max_r (r / w^2) exp(-r^2 / 2w^2) = e^{-1/2} / w."""
     return math.exp(-0.5) / width
 
 
@@ -24,5 +24,5 @@ def ramp(x: torch.Tensor, threshold: float, temperature: float) -> torch.Tensor:
 
 
 def ramp_lipschitz(temperature: float) -> float:
-    """Exact Lipschitz constant of :func:`ramp` in x: sigmoid' <= 1/4, so 1 / (4 temperature)."""
+    """Exact Lipschitz constant of `ramp` in x: sigmoid' <= 1/4, so 1 / (4 temperature)."""
     return 1.0 / (4.0 * temperature)

@@ -29,7 +29,7 @@ def robust_cholesky(A: torch.Tensor, log: JitterLog, n_data: int) -> torch.Tenso
     """Lower Cholesky factor of each matrix in the batch [..., k, k], escalating jitter.
 
     Jitter is added per batch member only where needed, and each use is recorded in
-    ``log``; a failure after the whole ladder raises :class:`NotPSDError` naming the data
+    ``log``; a failure after the whole ladder raises `NotPSDError` naming the data
     size and the jitter tried.
     """
     scale = A.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(1e-300)  # [...]
