@@ -461,18 +461,24 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
     fig, ax = _subplots(2, "Reward and utility per episode (mean, 95% band over seeds)")
     table: list[dict] = []
     for k, (label, group) in enumerate(group_runs(runs).items()):
+        H = group[0].task.horizon
         for axis, key in ((0, "J_r"), (0, "robust_J_r"), (1, "J_u"), (1, "robust_J_u")):
             t, m, w = mean_band([r.col(key) for r in group])
             style = "--" if key.startswith("robust") else "-"
             name = label + (" (best-response adversary)" if style == "--" else "")
-            _band(ax[axis], table, name, key, t, m, w, style, color=f"C{k}")
+            _band(ax[axis], table, name, key, t, m, w, style, color=f"C{k}", clip=(0.0, H))
     b = runs[0].threshold
     ax[1].axhline(b, color="k", lw=1, ls=":", label=f"threshold b = {b:g}")
     ax[0].set(xlabel="episode t", ylabel="J_r (sum of r in [0, 1])", title="reward J_r")
     ax[1].set(xlabel="episode t", ylabel="J_u (sum of u in [0, 1])", title="utility J_u")
     for a in ax:
-        a.legend(fontsize=7)
+        _legend_below(a)
     return _save(fig, table, out_dir, "curves")
+
+
+def _legend_below(a) -> None:
+    """The legend under the axes, where it cannot cover data."""
+    a.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
 
 
 def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:
@@ -509,7 +515,7 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
         for a in ax:
             a.set_xscale("log")
     for a in ax:
-        a.legend(fontsize=7)
+        _legend_below(a)
     return _save(fig, table, out_dir, "paper_style")
 
 
