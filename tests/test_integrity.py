@@ -413,7 +413,7 @@ def test_every_algorithm_runs_audits_and_plots(tmp_path, algorithm, capsys):
     assert main(["audit", str(out), "--particles", "2"]) == 0
     printed = capsys.readouterr().out
     if algorithm == "greedy":  # beta = 0: no confidence set, every lemma "unknown"
-        assert "| calibration | 0 | unknown |" in printed
+        assert "| calibration | 0 | 0 | 0 | 0 | unknown |" in printed
     assert main(["plot", str(out)]) == 0
     figures = {p.stem for p in (out / "figures").glob("*.png")}
     assert {"curves", "paper_style", "audit"} <= figures
