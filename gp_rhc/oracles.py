@@ -190,9 +190,11 @@ def grid_candidates(
     Around its pi*, a second grid of ``fine_points`` values per parameter spans one coarse
     step either side.
     Returns the ``top`` agents of each grid (feasible ones by robust reward first, then
-    the rest by robust utility), [P] each: candidates for
-    [`score_candidates`][gp_rhc.oracles.score_candidates], whose
-    best responses can only lower the grid's inner minima.
+    the rest by robust utility) and the coarse grid's 2 agents of largest robust reward
+    whatever their utility (so that the unconstrained optimum is among the candidates and
+    the binding gap is measured), [P] each: candidates for
+    [`score_candidates`][gp_rhc.oracles.score_candidates], whose best responses can only
+    lower the grid's inner minima.
     """
     values = torch.linspace(-4.0, 4.0, points, dtype=torch.float64)
     adv_thetas = parameter_grid(adversary, values)
@@ -209,7 +211,8 @@ def grid_candidates(
         feasible = g.robust_utility >= b
         score = torch.where(feasible, g.robust_reward + 1e6, g.robust_utility)
         out += [g.agent_thetas[j] for j in score.argsort(descending=True)[:top].tolist()]
-    return out
+    free = coarse.robust_reward.argsort(descending=True)[:2].tolist()
+    return out + [coarse.agent_thetas[j] for j in free]
 
 
 def _better(a: Oracle, b: Oracle) -> bool:

@@ -549,7 +549,7 @@ def best_responses(
         lambda: {"sum": samples().mean(-1).sum()},
         "sum",
         iters,
-        tol=1e-6,
+        tol=1e-6,  # on the batch's sum: the members of one batch stop together
     )
     with torch.no_grad():
         J = samples()
