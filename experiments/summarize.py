@@ -21,7 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from gp_rhc.audit import LEMMAS
-from gp_rhc.plotting import fit_loglog_slope, group_runs, load_runs, mean_band
+from gp_rhc.plotting import (
+    fit_loglog_slope,
+    group_runs,
+    load_runs,
+    mean_band,
+    oracle_infeasible_share,
+)
 
 
 def _ci(values: list[float]) -> str:
@@ -57,9 +63,10 @@ def lemma_shares(group) -> dict:
     return out
 
 
-def oracle_cells(summaries: list[dict]) -> str:
-    """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs,
-    the binding gap, and the episodes in which a played policy beat it."""
+def oracle_cells(summaries: list[dict], group) -> str:
+    """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs
+    (on its own solve's noise) and in what share of episodes it missed b on the fresh
+    evaluation noise, the binding gap, and the episodes in which a played policy beat it."""
     b = summaries[0]["b"]
     feasible = [s.get("oracle_feasible") for s in summaries]
     n_feasible = sum(bool(f) for f in feasible)
@@ -69,7 +76,8 @@ def oracle_cells(summaries: list[dict]) -> str:
     return (
         f"| {_ci([s['oracle_robust_reward'] or math.nan for s in summaries])} "
         f"| {_ci([s.get('oracle_robust_utility', math.nan) for s in summaries])} / {b:.3g} "
-        f"| {n_feasible}/{len(summaries)}{flag} "
+        f"| {n_feasible}/{len(summaries)}{flag}; misses b in "
+        f"{100 * np.mean([oracle_infeasible_share(r) for r in group]):.0f}% of episodes "
         f"| {_ci([100 * g for g in gap])}% "
         f"| {beaten} "
     )
@@ -96,15 +104,16 @@ def summarize(path: str | Path) -> str:
             f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
             f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "
             f"| {_ci([np.nanmean(r.col('coverage')) for r in group])} "
-            + oracle_cells(oracle)
+            + oracle_cells(oracle, group)
             + f"| {_ci([r.col('seconds').sum() for r in group])} |"
         )
         audits.append((label, lemma_shares(group)))
     lines += [
         "",
-        "Oracle: robust J_u of pi* against b, in how many runs b was feasible for it, and the "
-        "binding gap (how far pi*'s robust reward lies below the best unconstrained "
-        "candidate's; about 0 means the constraint is slack).",
+        "Oracle: robust J_u of pi* against b; in how many runs b was feasible for it on its "
+        "own solve's noise, and in what share of episodes it missed b on the fresh "
+        "evaluation noise; the binding gap (how far pi*'s robust reward lies below the best "
+        "unconstrained candidate's; about 0 means the constraint is slack).",
         "",
         "Lemma audits: episodes in which each lemma held / episodes checked (non-vacuous); "
         "vacuous rows (a right side at least the largest possible left side) cannot fail "

@@ -232,7 +232,14 @@ def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None
 
 def oracle_infeasible(run: RunData) -> bool:
     """True when the run's comparator was robustly infeasible in some episode."""
-    return any(row.get("oracle_feasible") == "False" for row in run.rows)
+    return oracle_infeasible_share(run) > 0
+
+
+def oracle_infeasible_share(run: RunData) -> float:
+    """The share of episodes in which the comparator missed b on that episode's fresh
+    evaluation noise (an oracle certified on its own noise with a thin margin can)."""
+    flags = [row.get("oracle_feasible") == "False" for row in run.rows]
+    return sum(flags) / len(flags) if flags else 0.0
 
 
 def _log_axes(a, T: int) -> None:
@@ -272,11 +279,13 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
     import matplotlib.pyplot as plt
 
     groups = group_runs(runs)
-    infeasible = [label for label, group in groups.items() if any(map(oracle_infeasible, group))]
+    share = {label: np.mean([oracle_infeasible_share(r) for r in g]) for label, g in groups.items()}
+    infeasible = [label for label in groups if share[label] > 0]
     title = "Measured R_T and V_T against the trivial and thm:1 bounds (95% bands over seeds)"
     if infeasible:
-        title += "\nORACLE INFEASIBLE (regret against the least-infeasible policy): " + ", ".join(
-            infeasible
+        title += "\npi* misses b on the evaluation noise (regret partly against an infeasible " + (
+            "policy): "
+            + ", ".join(f"{lb} in {100 * share[lb]:.0f}% of episodes" for lb in infeasible)
         )
     fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
     fig.suptitle(title)
@@ -291,7 +300,7 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
         t, m, w = mean_band(R)
         name = f"{label}: R_T, slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
         if label in infeasible:
-            name += " [oracle infeasible]"
+            name += f" [oracle infeasible in {100 * share[label]:.0f}% of episodes]"
         _band(ax[0], table, name, "R_T", t, _positive(m), w, color=color, clip=(_floor(m), None))
         star = np.nanmean([np.nanmean(r.col("oracle_J_r")) for r in group])
         if np.isfinite(star):  # regret per episode <= J_r(pi*): R_T <= T J_r(pi*)

@@ -237,4 +237,4 @@ def test_an_infeasible_oracle_is_flagged_from_config_to_figure(tmp_path, capsys)
     spec.loader.exec_module(summarize)
     assert "0/1 **(regret against the least-infeasible)**" in summarize.summarize(tmp_path / "out")
     bounds = (tmp_path / "out" / "figures" / "bounds.csv").read_text()
-    assert "[oracle infeasible]" in bounds
+    assert "[oracle infeasible in 100% of episodes]" in bounds
