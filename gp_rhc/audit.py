@@ -215,8 +215,8 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     ratio = float(standardized_errors_of(task, model, visited).abs().max()) / beta
     rows.append(_row(t, "calibration", ratio, 0.0, f"max |f - mu| / (beta sigma), beta={beta:.4g}"))
     hm = HallucinatedModel(task, model, beta, noise)
-    worst = {k: (-math.inf, None, None) for k in ("transition_bind", "reward_bind")}
-    worst |= {k: (-math.inf, None, None) for k in ("utility_bind", "state_bind")}
+    bind_lemmas = ("transition_bind", "reward_bind", "utility_bind", "state_bind")
+    worst = {k: (-math.inf, None, None) for k in bind_lemmas}  # (log10 ratio, eta, value)
     for name, eta in snap["etas"].items():
         with torch.no_grad():
             Q = rollout_path(task, pi, pibar, hm.step(eta), noise)
@@ -531,8 +531,8 @@ def summarize(rows: list[dict]) -> list[dict]:
                 )
             )
             continue
-        vacuous = [r for r in mine if _is_true(r.get("vacuous"))]
-        live = [r for r in mine if not _is_true(r.get("vacuous"))]
+        vacuous = [r for r in mine if r["vacuous"]]
+        live = [r for r in mine if not r["vacuous"]]
         failed = [r["episode"] for r in live if r["log10_ratio"] > 1e-9 / math.log(10)]
         worst = max(live or mine, key=lambda r: r["log10_ratio"])
         if failed:
@@ -553,11 +553,6 @@ def summarize(rows: list[dict]) -> list[dict]:
             )
         )
     return table
-
-
-def _is_true(value) -> bool:
-    """A flag read from the rows in memory (bool) or from lemmas.csv ("True")."""
-    return value is True or value == "True"
 
 
 def _first(episodes: list, k: int = 5) -> str:

@@ -230,11 +230,6 @@ def _band(ax, table, label, series, t, mean, band, style="-", x=None, color=None
     return line
 
 
-def oracle_infeasible(run: RunData) -> bool:
-    """True when the run's comparator was robustly infeasible in some episode."""
-    return oracle_infeasible_share(run) > 0
-
-
 def oracle_infeasible_share(run: RunData) -> float:
     """The share of episodes in which the comparator missed b on that episode's fresh
     evaluation noise (an oracle certified on its own noise with a thin margin can)."""

@@ -530,13 +530,12 @@ def best_responses(
     draws = Population(adversary, R_rand, gen, spread, keep=1)
     advs = Population(adversary, K * R)
     with torch.no_grad():
-        for r in range(R_rand):
-            member = draws.member(r)
-            if advs.members is None:
-                advs.theta[r * K : (r + 1) * K] = member.vector()
-            else:
+        if advs.members is None:  # affine: restart r's draw repeated for its K members
+            advs.theta[: R_rand * K] = draws.theta.repeat_interleave(K, 0)
+        else:
+            for r in range(R_rand):
                 for k in range(K):
-                    advs.members[r * K + k].load_state_dict(member.state_dict())
+                    advs.members[r * K + k].load_state_dict(draws.members[r].state_dict())
         for j, start in enumerate(starts):
             advs.theta[(R_rand + j) * K : (R_rand + j + 1) * K] = start
     batch = noise.stacked(K * R)
