@@ -19,7 +19,8 @@ from gp_rhc.config import load_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.policies import adversary_policy, agent_policy
-from gp_rhc.runner import generator, robust_values
+from gp_rhc.runner import robust_values
+from gp_rhc.seeding import generator
 
 REPEATS = 3
 

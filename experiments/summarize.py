@@ -84,7 +84,7 @@ def oracle_cells(summaries: list[dict], group) -> str:
 
 
 def summarize(path: str | Path) -> str:
-    runs = load_runs(path, audit=False)
+    runs = load_runs(path)
     lines = [
         "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
         "| robust violation (last 3) | infeasible (last 5) | coverage | oracle robust J_r "

@@ -1,10 +1,12 @@
 """Lemma audits: both sides of the appendix's lemmas, evaluated on a finished run.
 
-For each episode t the run saved (``played/episode_XXXX.pt``) the pair (pi_t, pibar_t)
-it played, the etas and beta_{t-1} of the solve that chose them, and the model's size
-and hyperparameters before the episode; the data is in ``checkpoint.pt``. The audit
-rebuilds the model of episode t, draws ``particles`` noise sequences (common to the true
-and the hallucinated rollouts, so the lemmas' couplings hold pathwise), and evaluates:
+For each episode t the run wrote a record (``played/episode_XXXX.json``,
+[`EpisodeRecord`][gp_rhc.records.EpisodeRecord]): the pair (pi_t, pibar_t) it played, the
+etas and beta_{t-1} of the solve that chose them, the model's size and hyperparameters
+before the episode, and the episode's transitions. The audit reads only the records, the
+config and the ledger (no pickled object), rebuilds the model of episode t, draws
+``particles`` noise sequences (common to the true and the hallucinated rollouts, so the
+lemmas' couplings hold pathwise), and evaluates:
 
 - ``transition_bind``: ||f(s, pi(s), pibar(s)) - f(s', ...)|| <= L_f sqrt(1 + L_pi^2 +
   L_pibar^2) ||s - s'|| on the pairs (s_h, s~_h) of true and hallucinated states;
@@ -41,8 +43,10 @@ import torch
 
 from gp_rhc import bounds
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
-from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash, load_artifact
-from gp_rhc.solvers import Player, gradient_play, hallucinated_value
+from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash
+from gp_rhc.records import EpisodeRecord, model_data, read_records
+from gp_rhc.seeding import AUDIT_STREAM, TRAJECTORY_STREAM, generator
+from gp_rhc.solvers import Player, best_response, gradient_play, hallucinated_value
 
 LEMMAS = (
     "transition_bind",
@@ -56,7 +60,6 @@ LEMMAS = (
     "opt_pes_rew_util",
 )
 ALGORITHM_LEMMAS = ("opt_viol_bound", "robust_viol_bound", "opt_pes_rew_util")
-AUDIT_STREAM = 2 * 10**6  # generator stream of the audit's draws, apart from the run's
 FIELDS = ("episode", "lemma", "lhs", "rhs", "log10_ratio", "counted", "vacuous", "note")
 
 
@@ -117,8 +120,8 @@ def _pairwise_ratio(task, policy, adversary, s, s_tilde, L) -> float:
     if not keep.any():
         return -math.inf
     s, s_tilde, gap = s[keep], s_tilde[keep], gap[keep]
-    fs = task._f(s, policy(s), adversary(s))
-    ft = task._f(s_tilde, policy(s_tilde), adversary(s_tilde))
+    fs = task.f(s, policy(s), adversary(s))
+    ft = task.f(s_tilde, policy(s_tilde), adversary(s_tilde))
     return float(((fs - ft).norm(dim=-1) / (L * gap)).max().log10())
 
 
@@ -169,17 +172,17 @@ def min_optimistic_utility(hm, policy, adversary, eta, opts: AuditOptions, gen) 
     return min(values)
 
 
-def rebuild_model(task, cfg, data_model, snap):
-    """The exact GP of episode t: the run's model class with the episode's hyperparameters
-    and the first n_data transitions."""
-    from gp_rhc.algorithms.rhc_ucrl import build_model
+def rebuild_model(task, cfg, data: tuple[torch.Tensor, torch.Tensor], record: EpisodeRecord):
+    """The exact GP of episode t: the run's model kind with the episode's recorded
+    hyperparameters and the first ``record.n_data`` transitions of ``data`` (inputs [n, d],
+    targets [n, p], every episode's, in order)."""
+    from gp_rhc.models.base import build_model
 
-    model = build_model(task, cfg)
-    model.kernel.load_state_dict(snap["kernel"])
-    model.noise = snap["noise"].clone()
-    n = snap["n_data"]
+    model = build_model(task, cfg.model, cfg.seed)
+    model.load_hyperparameters(record.hyperparameters)
+    n = record.n_data
     if n:
-        model.set_data(data_model.Z[:n], data_model.Y[:n])
+        model.set_data(data[0][:n], data[1][:n])
     return model
 
 
@@ -188,17 +191,18 @@ def standardized_errors_of(task, model, Z: torch.Tensor) -> torch.Tensor:
     calibration plot's data."""
     with torch.no_grad():
         mu, sigma = model.predict(Z)
-        s, a, abar = task.split(Z)
-        return (task._f(s, a, abar) - s - mu) / sigma
+        return (task.true_difference(Z) - mu) / sigma
 
 
-def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) -> list[dict]:
+def audit_episode(
+    task, cfg, b, rec: EpisodeRecord, model, run_constants, row_csv, opts, gen
+) -> list[dict]:
     """The lemma rows of one episode (see the module docstring)."""
-    t, beta = snap["episode"], snap["beta"]
-    pi, pibar = snap["policy"], snap["adversary"]
+    t, beta = rec.episode, rec.beta
+    pi, pibar = rec.policy, rec.adversary
     H = task.horizon
     noise = CommonNoise.draw(task, opts.particles, gen)
-    L_pi, L_pibar = pi.lipschitz(), pibar.lipschitz()
+    L_pi, L_pibar = rec.L_pi, rec.L_pibar
     root = math.sqrt(1 + L_pi**2 + L_pibar**2)
     rows: list[dict] = []
     with torch.no_grad():
@@ -210,14 +214,13 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     if beta <= 0:
         return [_unknown(t, lem, "beta = 0: no confidence set") for lem in LEMMAS]
     # calibration on the visited inputs: the played episode's and the particles' paths
-    n0 = snap["n_data"]
-    visited = torch.cat([run_constants["Z"][n0 : n0 + H], Z.reshape(-1, Z.shape[-1])])
+    visited = torch.cat([rec.inputs, Z.reshape(-1, Z.shape[-1])])
     ratio = float(standardized_errors_of(task, model, visited).abs().max()) / beta
     rows.append(_row(t, "calibration", ratio, 0.0, f"max |f - mu| / (beta sigma), beta={beta:.4g}"))
     hm = HallucinatedModel(task, model, beta, noise)
     bind_lemmas = ("transition_bind", "reward_bind", "utility_bind", "state_bind")
     worst = {k: (-math.inf, None, None) for k in bind_lemmas}  # (log10 ratio, eta, value)
-    for name, eta in snap["etas"].items():
+    for name, eta in rec.etas().items():
         with torch.no_grad():
             Q = rollout_path(task, pi, pibar, hm.step(eta), noise)
             D = (P.states - Q.states).norm(dim=-1)  # [n, H+1]
@@ -243,17 +246,18 @@ def audit_episode(task, cfg, b, snap, model, run_constants, row_csv, opts, gen) 
     for lemma, (ratio, name, value) in worst.items():
         note = f"worst over etas: {name}, {opts.particles} particles"
         if name is None:
-            rows.append(_unknown(t, lemma, "a Lipschitz constant is unknown"))
+            why = "a Lipschitz constant is unknown" if rec.etas() else "no etas recorded"
+            rows.append(_unknown(t, lemma, why))
         elif isinstance(value, tuple):  # |J_g - J~_g| <= H: a right side >= H cannot fail
             rows.append(_row(t, lemma, value[0], value[1], note, lhs_max=float(H)))
         else:  # a ratio of norms, per pair or per step: no a priori largest left side
             rows.append(_unknown(t, lemma, note) | {"log10_ratio": ratio, "counted": True})
-    rows.append(optimism_row(t, hm, pi, pibar, snap["etas"], P, opts))
-    rows += _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, run_constants, row_csv, opts, gen)
+    rows.append(optimism_row(t, hm, rec, P, opts))
+    rows += _algorithm_rows(task, b, rec, hm, sigma_sum, P, run_constants, row_csv, opts, gen)
     return rows
 
 
-def optimism_row(t, hm, policy, adversary, etas: dict, P, opts: AuditOptions) -> dict:
+def optimism_row(t, hm, rec: EpisodeRecord, P, opts: AuditOptions) -> dict:
     """Optimism of the confidence set for the played pair: J^(p)_g <= J_g(f) <= J^(o)_g
     for g in {r, u} (eqn:opt_def, eqn:pes_def), on the audit's common noise.
 
@@ -266,10 +270,10 @@ def optimism_row(t, hm, policy, adversary, etas: dict, P, opts: AuditOptions) ->
     eps = 1e-9
     worst, note = -math.inf, ""
     for g, J_true in (("r", float(P.J_r.mean())), ("u", float(P.J_u.mean()))):
-        for sense, prefix in (("optimistic", "o"), ("pessimistic", "p")):
-            start = etas.get(f"{prefix}_eta_{g}", etas.get(f"{prefix}_eta"))
+        for sense, prefix, line in (("optimistic", "o", "line9"), ("pessimistic", "p", "line10")):
+            start = copy.deepcopy(rec.eta(line, g))  # None: a fresh eta
             est, _ = hallucinated_value(
-                hm, policy, adversary, f"J_{g}", sense, copy.deepcopy(start), opts.minmax_iters
+                hm, rec.policy, rec.adversary, f"J_{g}", sense, start, opts.minmax_iters
             )
             J_h = float(est.value)
             ratio = (
@@ -283,18 +287,19 @@ def optimism_row(t, hm, policy, adversary, etas: dict, P, opts: AuditOptions) ->
     return _unknown(t, "optimism", note) | {"log10_ratio": worst, "counted": True}
 
 
-def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen) -> list[dict]:
+def _algorithm_rows(task, b, rec, hm, sigma_sum, P, K, row_csv, opts, gen) -> list[dict]:
     """The three lemmas about Algorithm 1's choice of (pi_t, pibar_t)."""
-    t, lam, H = snap["episode"], snap["weight"], task.horizon
+    t, lam, H = rec.episode, rec.weight, task.horizon
     counted = t > 1
     note0 = "" if counted else "initial policy, not chosen by line 9: not counted"
     R_max, c = float(H), opts.c
     rows = []
-    eta_u = snap["etas"].get("o_eta_u", snap["etas"].get("o_eta"))
     if lam <= 0:
         rows.append(_unknown(t, "opt_viol_bound", "lam = 0: the lemma needs lam > 0"))
+    elif (eta_u := rec.eta("line9", "u")) is None:
+        rows.append(_unknown(t, "opt_viol_bound", "no eta recorded for the start"))
     else:
-        J_opt = min_optimistic_utility(hm, snap["policy"], snap["adversary"], eta_u, opts, gen)
+        J_opt = min_optimistic_utility(hm, rec.policy, rec.adversary, eta_u, opts, gen)
         rows.append(
             _row(
                 t,
@@ -345,35 +350,22 @@ def _algorithm_rows(task, cfg, b, snap, hm, sigma_sum, P, K, row_csv, opts, gen)
     return rows
 
 
-def _snapshots(run_dir: Path, episodes: int, run_hash: str) -> list[dict]:
-    """The played records of episodes 1..``episodes`` (those the checkpoint covers),
-    each checked to belong to the run ``run_hash``."""
-    files = [run_dir / "played" / f"episode_{t:04d}.pt" for t in range(1, episodes + 1)]
-    missing = [f.name for f in files if not f.exists()]
-    if missing:
-        raise FileNotFoundError(
-            f"{run_dir / 'played'} lacks {', '.join(missing[:3])}: audit a run made by this "
-            "version of gp-rhc (runs record played/episode_XXXX.pt)"
-        )
-    return [load_artifact(f, "an episode record", run_hash) for f in files]
-
-
-def run_constants(task, cfg, algo, snaps, opts: AuditOptions, gen) -> dict:
-    """Run-wide constants of thm:1: L_sigma (estimated per episode), the largest L_pi,
-    L_pibar and L_sigma over the episodes, C from them, and beta_T = max_t beta_t."""
+def run_constants(task, cfg, records: list[EpisodeRecord], opts: AuditOptions, gen) -> dict:
+    """Run-wide constants of thm:1: L_sigma (estimated per episode, on uniform points of
+    the box and the data so far), the largest L_pi, L_pibar and L_sigma over the
+    episodes, C from them, and beta_T = max_t beta_t (the last record's beta after its
+    data included)."""
     from gp_rhc.bounds import C_constant, estimate_L_sigma
 
-    low, high = task.input_low, task.input_high
+    data = model_data(records)
     L_sigma = {}
-    for snap in snaps:
-        model = rebuild_model(task, cfg, algo.model, snap)
-        u = torch.rand(opts.lsigma_points, low.shape[0], generator=gen, dtype=torch.float64)
-        n = snap["n_data"] + task.horizon
-        L_sigma[snap["episode"]] = estimate_L_sigma(
-            model, torch.cat([low + (high - low) * u, algo.model.Z[:n]])
-        )
-    L_pi = max(s["policy"].lipschitz() for s in snaps)
-    L_pibar = max(s["adversary"].lipschitz() for s in snaps)
+    for rec in records:
+        model = rebuild_model(task, cfg, data, rec)
+        n = rec.n_data + task.horizon
+        z = torch.cat([task.sample_box(opts.lsigma_points, gen), data[0][:n]])
+        L_sigma[rec.episode] = estimate_L_sigma(model, z)
+    L_pi = max(r.L_pi for r in records)
+    L_pibar = max(r.L_pibar for r in records)
     L_sig = max(L_sigma.values())
     L_f = task.L_f
     return {
@@ -385,9 +377,28 @@ def run_constants(task, cfg, algo, snaps, opts: AuditOptions, gen) -> dict:
         "L_sigma": L_sigma,
         "L_sigma_max": L_sig,
         "C": None if L_f is None else C_constant(L_f, L_sig, L_pi, L_pibar),
-        "beta_T": max([s["beta"] for s in snaps] + [algo.beta]),
-        "Z": algo.model.Z,
+        "beta_T": max([r.beta for r in records] + [records[-1].next_beta]),
     }
+
+
+def auditable(cfg) -> bool:
+    """Whether a run config's model is an exact GP (what the lemmas' sigma is)."""
+    from gp_rhc.envs import make
+    from gp_rhc.models.base import build_model
+    from gp_rhc.models.exact import ExactGPModel
+
+    task = make(cfg.task, **cfg.task_options)
+    return isinstance(build_model(task, cfg.model, cfg.seed), ExactGPModel)
+
+
+def ledger_episodes(run_dir: Path) -> dict[int, dict]:
+    """The rows of ``episodes.csv`` by episode, checked to be episodes 1..K in order."""
+    from gp_rhc.metrics import Ledger
+
+    rows = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
+    if sorted(rows) != list(range(1, len(rows) + 1)):
+        raise IntegrityError(f"{run_dir / 'episodes.csv'} does not hold episodes 1..K in order")
+    return rows
 
 
 def finished_audit(run_dir: str | Path, opts: AuditOptions) -> tuple[list, dict] | None:
@@ -399,14 +410,14 @@ def finished_audit(run_dir: str | Path, opts: AuditOptions) -> tuple[list, dict]
     try:
         constants = json.loads((run_dir / "audit" / "constants.json").read_text())
         cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
-        state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+        episodes = len(ledger_episodes(run_dir))
         with open(run_dir / "audit" / "lemmas.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
-    except (OSError, ValueError, TypeError, RuntimeError, EOFError):
+    except (OSError, ValueError, TypeError, IntegrityError):
         return None
     same = (
         constants.get("config_hash") == config_hash(cfg.to_dict())
-        and constants.get("episodes") == state.get("episode")
+        and constants.get("episodes") == episodes
         and constants.get("options") == dataclasses.asdict(opts)
     )
     if not same:
@@ -429,9 +440,9 @@ def audit_run(
     force: bool = True,
     progress: bool = False,
 ) -> tuple[list, dict]:
-    """Audit every recorded episode of a run; writes ``audit/lemmas.csv`` (one row per
-    episode and lemma), ``audit/constants.json`` (written last, with the run's config hash
-    and the options) and ``audit/summary.csv``.
+    """Audit every episode of a run's ledger from its records; writes ``audit/lemmas.csv``
+    (one row per episode and lemma), ``audit/constants.json`` (written last, with the
+    run's config hash and the options) and ``audit/summary.csv``.
 
     Args:
         run_dir: the run folder.
@@ -443,10 +454,9 @@ def audit_run(
     Returns:
         The rows and the constants.
     """
+    from gp_rhc.algorithms import penalty_weight
     from gp_rhc.config import config_from_dict
     from gp_rhc.envs import make
-    from gp_rhc.metrics import Ledger
-    from gp_rhc.runner import generator
 
     opts = opts or AuditOptions()
     run_dir = Path(run_dir)
@@ -454,39 +464,39 @@ def audit_run(
         if progress:
             print(f"audit {run_dir}: reusing the finished audit (--force recomputes it)")
         return done
-    for name in ("config.json", "checkpoint.pt", "episodes.csv"):
+    for name in ("config.json", "episodes.csv"):
         if not (run_dir / name).exists():
             raise FileNotFoundError(f"{run_dir} is not a run folder: {name} is missing")
     cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
-    if cfg.model.kind != "exact":  # the sparse GP's variance is not the exact posterior's
-        raise ValueError("the lemma audits need the exact GP (model.kind = 'exact')")
+    if not auditable(cfg):  # the sparse GP's variance is not the exact posterior's
+        raise ValueError(
+            f"the lemma audits need an exact GP; model.kind = {cfg.model.kind!r} is not one"
+        )
     run_hash = config_hash(cfg.to_dict())
-    state = load_artifact(run_dir / "checkpoint.pt", "the checkpoint", run_hash)
-    algo, done = state["algorithm"], state["episode"]
-    snaps = _snapshots(run_dir, done, run_hash)
-    # the rows the checkpoint covers (a row after them belongs to an unfinished episode)
-    ledger = {int(r["episode"]): r for r in Ledger.read(run_dir / "episodes.csv")}
-    if any(t not in ledger for t in range(1, done + 1)):
-        raise IntegrityError(f"{run_dir / 'episodes.csv'} lacks rows the checkpoint covers")
+    ledger = ledger_episodes(run_dir)
+    done = len(ledger)
+    if not done:
+        raise FileNotFoundError(f"{run_dir / 'episodes.csv'} holds no episode yet")
+    records = read_records(run_dir, done, run_hash)
+    data = model_data(records)
     gen = generator(cfg.seed, AUDIT_STREAM)
-    K = run_constants(task, cfg, algo, snaps, opts, gen)
+    K = run_constants(task, cfg, records, opts, gen)
     rows, errors = [], []
-    for snap in snaps:
+    for rec in records:
         t0 = time.perf_counter()
-        model = rebuild_model(task, cfg, algo.model, snap)
-        rows += audit_episode(task, cfg, b, snap, model, K, ledger[snap["episode"]], opts, gen)
+        model = rebuild_model(task, cfg, data, rec)
+        rows += audit_episode(task, cfg, b, rec, model, K, ledger[rec.episode], opts, gen)
         if progress:
             print(
-                f"audit {run_dir.name}: episode {snap['episode']}/{done} "
+                f"audit {run_dir.name}: episode {rec.episode}/{done} "
                 f"({time.perf_counter() - t0:.1f} s)",
                 flush=True,
             )
-        n0 = snap["n_data"]
-        z = standardized_errors_of(task, model, algo.model.Z[n0 : n0 + task.horizon])
+        z = standardized_errors_of(task, model, rec.inputs)
         errors += [
-            {"episode": snap["episode"], "output": j, "error": float(e)}
+            {"episode": rec.episode, "output": j, "error": float(e)}
             for row in z
             for j, e in enumerate(row)
         ]
@@ -496,10 +506,11 @@ def audit_run(
     _write_csv(out / "lemmas.csv", rows, FIELDS)
     table = summarize(rows)
     _write_csv(out / "summary.csv", table, list(table[0]))
-    constants = {k: v for k, v in K.items() if k != "Z"}
+    constants = dict(K)
     constants["L_sigma"] = {str(k): v for k, v in K["L_sigma"].items()}
     # the algorithm's own lam: 0 for RH-UCRL, whose config may carry one it ignores
-    constants.update(H=task.horizon, lam=algo.lam, b=b, c=opts.c, R_max=float(task.horizon))
+    lam = penalty_weight(cfg)
+    constants.update(H=task.horizon, lam=lam, b=b, c=opts.c, R_max=float(task.horizon))
     constants.update(config_hash=run_hash, episodes=done, options=dataclasses.asdict(opts))
     atomic_write_text(out / "constants.json", json.dumps(constants, indent=2))  # written last
     return rows, constants
@@ -581,3 +592,36 @@ def _write_csv(path: Path, rows: list[dict], fields) -> None:
         writer = csv.DictWriter(fh, fieldnames=list(fields))
         writer.writeheader()
         writer.writerows(rows)
+
+
+def worst_case_trajectory(run_dir: str | Path, particles: int = 8) -> Path:
+    """The last played policy of a run against the worst-case adversary for the utility
+    (a best response on the true f), written to ``trajectory.csv`` in the run folder: per
+    state coordinate and the utility u, one row per particle and step (``series``,
+    ``particle``, ``x``, ``mean``), what the trajectory figure draws. Reads the run's
+    config and its last episode record."""
+    from gp_rhc.config import config_from_dict
+    from gp_rhc.envs import make
+
+    run_dir = Path(run_dir)
+    cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    task = make(cfg.task, **cfg.task_options)
+    done = len(ledger_episodes(run_dir))
+    last = read_records(run_dir, done, config_hash(cfg.to_dict()))[-1]
+    gen = generator(cfg.seed, TRAJECTORY_STREAM)
+    noise = CommonNoise.draw(task, particles, gen)
+    _, worst = best_response(task, last.policy, last.adversary, "J_u", noise, generator=gen)
+    with torch.no_grad():
+        path = rollout_path(task, last.policy, worst, true_step(task, noise), noise)
+    names = getattr(task, "state_names", None) or [f"s[{i}]" for i in range(task.state_dim)]
+    series = [(names[i], path.states[..., i]) for i in range(task.state_dim)]
+    series.append(("utility u", path.utilities))
+    table = [
+        {"series": name, "particle": k, "x": i, "mean": float(v)}
+        for name, values in series
+        for k in range(values.shape[0])
+        for i, v in enumerate(values[k].tolist())
+    ]
+    out = run_dir / "trajectory.csv"
+    _write_csv(out, table, ("series", "particle", "x", "mean"))
+    return out

@@ -139,12 +139,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """Draw every figure of a run folder or of the run folders under a sweep folder
-    (auditing runs that have no audit yet)."""
-    from gp_rhc.plotting import plot_all
+    """Draw every figure of a run folder or of the run folders under a sweep folder, from
+    what is on disk (a run without ``audit/`` gets no bound, calibration or audit figure:
+    ``gp-rhc audit RUN`` writes it)."""
+    from gp_rhc.plotting import load_runs, plot_all
 
+    unaudited = [r.folder for r in load_runs(args.path) if r.constants is None]
     for png in plot_all(args.path):
         print(f"figure:  {png}")
+    for folder in unaudited:
+        print(f"no audit in {folder}: its bound and audit figures need `gp-rhc audit {folder}`")
     return 0
 
 
@@ -233,13 +237,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--force", action="store_true", help="recompute an audit that is already written"
     )
     p = command(
-        "plot", "draw every figure of a run folder or of the runs under a sweep folder", cmd_plot
+        "plot",
+        "draw every figure of a run folder or of the runs under a sweep folder (read-only)",
+        cmd_plot,
     )
     p.add_argument("path", type=Path, help="a run folder or a sweep's results folder")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``gp-rhc`` command line: parse ``argv`` (sys.argv by default), run the command,
+    return its exit status."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -56,6 +56,7 @@ class BetaSchedule:
     name = "schedule"
 
     def per_output(self, model) -> torch.Tensor:  # pragma: no cover - abstract
+        """beta_{t,j} for each output j of ``model``, shape [p]."""
         raise NotImplementedError
 
     def __call__(self, model) -> float:
@@ -126,6 +127,8 @@ class RecalibratedBeta(BetaSchedule):
         self.value = require_float("value", value, low=0.0, low_open=True)
 
     def fit(self, model, Z: torch.Tensor, F: torch.Tensor) -> float:
+        """Recalibrate on held-out transitions (inputs Z [n, d], targets F [n, p]) not yet
+        in ``model``; returns the new beta."""
         from gp_rhc.calibration import recalibrate_beta
 
         with torch.no_grad():

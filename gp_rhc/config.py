@@ -32,11 +32,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from gp_rhc.models.kernels import KERNELS
 from gp_rhc.validation import check_type
-
-ALGORITHMS = ("rhc_ucrl", "rh_ucrl", "nominal", "primal_dual", "greedy", "pessimistic")
-
 
 BIG = 1e6  # the largest value a scale, rate or weight may take (1e308 overflows the solves)
 
@@ -105,8 +101,10 @@ class BetaConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """``[planner]``: the gradient-play budget of lines 9 and 10."""
+    """``[planner]``: the planner of lines 9 and 10 and its budget (the gradient-play
+    planner's fields; another planner takes its own settings in ``options``)."""
 
+    kind: str = setting("gradient", doc="a registry name of gp_rhc.planners.PLANNERS")
     iters: int = setting(40, 1, 10**6, doc="gradient steps per line")
     lr: float = setting(0.05, 0.0, BIG, low_open=True, doc="step size")
     particles: int = setting(8, 1, 10**5, doc="noise sequences (common random numbers)")
@@ -115,6 +113,9 @@ class PlannerConfig:
     policy: str = setting("affine", doc="the agent's (and the oracle's) class: affine | rbf | mlp")
     dual_lr: float = setting(
         0.5, 0.0, BIG, low_open=True, doc="primal_dual: nu <- [nu + dual_lr (b - J_u)]_+"
+    )
+    options: dict = field(
+        default_factory=dict, metadata={"doc": "keyword options of the planner's factory"}
     )
 
 
@@ -138,7 +139,7 @@ class RunConfig:
     """A run: the task, the algorithm, the episodes and every budget (validated on load)."""
 
     task: str = setting(doc="a registry name of gp_rhc.envs")
-    algorithm: str = setting(doc="one of ALGORITHMS")
+    algorithm: str = setting(doc="a registry name of gp_rhc.algorithms.VARIANTS")
     episodes: int = setting(low=1, high=10**6, doc="episodes T")
     seed: int = setting(0, 0, 2**62, doc="seed of every random draw")
     lam: float = setting(50.0, 0.0, BIG, doc="penalty weight lam (ignored by rh_ucrl)")
@@ -154,33 +155,28 @@ class RunConfig:
     ledger: LedgerConfig = field(default_factory=LedgerConfig)
 
     def __post_init__(self) -> None:
-        from gp_rhc.envs import TASKS, load_plugins, make
+        from gp_rhc.envs import TASKS, load_plugins
 
-        if self.task not in TASKS:
-            load_plugins()
+        load_plugins()  # once per process: plugin tasks, planners, models and variants
         if self.task not in TASKS:
             raise ValueError(
                 f"config key `task`: unknown task {self.task!r}; one of {sorted(TASKS)}"
             )
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(
-                f"config key `algorithm`: {self.algorithm!r} is not one of {ALGORITHMS}"
-            )
         check_ranges(self)
         for section in ("model", "beta", "planner", "ledger"):
             check_ranges(getattr(self, section), section)
-        choices = {
-            ("model", "kind"): ("exact", "sparse", "ensemble"),
-            ("model", "hyper"): ("fixed", "fitted"),
-            ("model", "kernel"): KERNELS,
-            ("beta", "schedule"): ("rkhs", "igp_ucb", "constant", "recalibrated"),
-            ("planner", "eta_mode"): ("separate", "joint"),
-            ("planner", "policy"): ("affine", "rbf", "mlp"),
-        }
-        for (section, key), allowed in choices.items():
-            value = getattr(getattr(self, section), key)
+        for key, value, allowed in choices(self):
             if value not in allowed:
-                raise ValueError(f"config key `{section}.{key}`: {value!r} is not one of {allowed}")
+                raise ValueError(f"config key `{key}`: {value!r} is not one of {allowed}")
+        self.check_parts()
+
+    def check_parts(self) -> None:
+        """Build the task and the planner once, so that their own checks name the key."""
+        import torch
+
+        from gp_rhc.envs import make
+        from gp_rhc.planners import make_planner
+
         try:  # the task's own checks name the option
             task = make(self.task, **self.task_options)
         except (TypeError, ValueError) as err:
@@ -190,9 +186,35 @@ class RunConfig:
                 f"config key `b` must be a finite number in [0, H = {task.horizon}] (the "
                 f"utility sums H steps of u in [0, 1]), got {self.b!r}"
             )
+        make_planner(task, self.planner, torch.Generator())
 
     def to_dict(self) -> dict:
+        """The config as a JSON-ready dict (what ``config.json`` holds)."""
         return dataclasses.asdict(self)
+
+
+def choices(cfg: RunConfig) -> list[tuple[str, object, tuple]]:
+    """(config key, value, allowed values) of every key with a fixed set of values, each
+    read from the registry that defines it (so a registered plugin is a valid choice)."""
+    from gp_rhc.algorithms.variants import VARIANTS
+    from gp_rhc.confidence import SCHEDULES
+    from gp_rhc.models.base import MODELS
+    from gp_rhc.models.kernels import KERNELS
+    from gp_rhc.planners import PLANNERS
+    from gp_rhc.policies import POLICY_CLASSES
+    from gp_rhc.solvers import ETA_MODES
+
+    m, p = cfg.model, cfg.planner
+    return [
+        ("algorithm", cfg.algorithm, tuple(VARIANTS)),
+        ("model.kind", m.kind, tuple(MODELS)),
+        ("model.hyper", m.hyper, ("fixed", "fitted")),
+        ("model.kernel", m.kernel, tuple(KERNELS)),
+        ("beta.schedule", cfg.beta.schedule, tuple(SCHEDULES)),
+        ("planner.kind", p.kind, tuple(PLANNERS)),
+        ("planner.eta_mode", p.eta_mode, tuple(ETA_MODES)),
+        ("planner.policy", p.policy, tuple(POLICY_CLASSES)),
+    ]
 
 
 def _build(cls, data: dict, where: str = ""):

@@ -28,6 +28,7 @@ class Estimate:
 
     @classmethod
     def of(cls, samples: torch.Tensor) -> Estimate:
+        """The mean of ``samples`` [n] with its standard error (differentiable value)."""
         n = samples.numel()
         se = float(samples.detach().std() / math.sqrt(n)) if n > 1 else float("nan")
         return cls(samples.mean(), se)
@@ -42,6 +43,8 @@ class CommonNoise:
 
     @classmethod
     def draw(cls, task, n: int, generator: torch.Generator) -> CommonNoise:
+        """n sequences for ``task``: initial states (``task.initial_state``) and H steps of
+        standard-normal noise."""
         require_int("n", n)
         s0 = task.initial_state(n, generator)
         steps = torch.randn(
@@ -51,6 +54,7 @@ class CommonNoise:
 
     @property
     def n(self) -> int:
+        """The number of noise sequences."""
         return self.s0.shape[-2]
 
     def stacked(self, K: int) -> CommonNoise:
@@ -65,6 +69,7 @@ class Timings:
     seconds: dict = field(default_factory=lambda: defaultdict(float))
 
     def add(self, part: str, t0: float) -> None:
+        """Add the seconds since ``t0`` (a perf_counter reading) to ``part``."""
         self.seconds[part] += time.perf_counter() - t0
 
 
@@ -87,8 +92,8 @@ def rollout_sums(task, policy, adversary, step, noise: CommonNoise):
     """
     J_r = J_u = 0.0
     for s, a, abar, _ in _steps(task, policy, adversary, step, noise):
-        J_r = J_r + task._r(s, a, abar)
-        J_u = J_u + task._u(s, a, abar)
+        J_r = J_r + task.r(s, a, abar)
+        J_u = J_u + task.u(s, a, abar)
     return J_r, J_u
 
 
@@ -97,7 +102,7 @@ def rollout_path(task, policy, adversary, step, noise: CommonNoise) -> Trajector
     parts = list(_steps(task, policy, adversary, step, noise))
     states = torch.stack([parts[0][0]] + [p[3] for p in parts], -2)
     s, a, abar = (torch.stack([p[i] for p in parts], -2) for i in range(3))
-    return Trajectory(states, a, abar, task._r(s, a, abar), task._u(s, a, abar))
+    return Trajectory(states, a, abar, task.r(s, a, abar), task.u(s, a, abar))
 
 
 def true_step(task, noise: CommonNoise, noise_std: float | None = None):
@@ -105,7 +110,7 @@ def true_step(task, noise: CommonNoise, noise_std: float | None = None):
     std = task.noise_std if noise_std is None else noise_std
 
     def step(s, a, abar, h):
-        return task._f(s, a, abar) + std * noise.steps[:, h]
+        return task.f(s, a, abar) + std * noise.steps[:, h]
 
     return step
 

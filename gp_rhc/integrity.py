@@ -3,7 +3,7 @@
 A run folder belongs to one configuration, named by [`config_hash`][gp_rhc.integrity.config_hash]
 (the SHA-256 of
 its canonical JSON). Every cached artefact in it (``checkpoint.pt``, ``oracle.pt``,
-``played/*.pt``, ``summary.json``, ``audit/constants.json``) carries that hash and is
+``played/*.json``, ``summary.json``, ``audit/constants.json``) carries that hash and is
 rejected when it does not match, so a reused folder can never mix two runs. One process
 at a time owns a folder through [`FolderLock`][gp_rhc.integrity.FolderLock] (``.lock``: pid, host
 and start time;

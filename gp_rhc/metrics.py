@@ -44,12 +44,8 @@ COLUMNS = (
     "L_pibar",
     "logged_reward",
     "logged_cost",
-    "line9_iters",
-    "line9_L",
-    "line10_iters",
-    "line10_L",
     "seconds",
-)
+)  # then the planner's diagnostics (the gradient planner's: line9_iters, line9_L, ...)
 
 
 def instantaneous_regret(oracle_robust_reward: float | None, robust_J_r: float) -> float:
@@ -71,16 +67,35 @@ class Ledger:
     checkpoint, replaces
     the file atomically (temporary file, then rename): a kill at any moment leaves either
     the old rows or the new ones.
+
+    Args:
+        path: the ``episodes.csv`` to write.
+        lines: the rows already written (a resume), as text.
+        totals: their running sums (``totals``).
+        columns: the header: `COLUMNS` and the planner's declared diagnostics. A row
+            with a key the header lacks adds it as a new last column (the file is
+            rewritten with the earlier rows blank there), never an error.
     """
 
-    def __init__(self, path: Path, lines: list[str] | None = None, totals: dict | None = None):
+    def __init__(
+        self,
+        path: Path,
+        lines: list[str] | None = None,
+        totals: dict | None = None,
+        columns: list[str] | tuple[str, ...] = COLUMNS,
+    ):
         self.path = Path(path)
+        self.columns = list(columns)
         self.lines = list(lines or [])
         totals = totals or {}
         self.R_T = float(totals.get("R_T", 0.0))
         self.V_T = float(totals.get("V_T", 0.0))
         self.Gamma = float(totals.get("Gamma", 0.0))
-        atomic_write_text(self.path, "".join(line + "\n" for line in [HEADER, *self.lines]))
+        self._rewrite()
+
+    def _rewrite(self) -> None:
+        text = "".join(line + "\n" for line in [",".join(self.columns), *self.lines])
+        atomic_write_text(self.path, text)
 
     @property
     def totals(self) -> dict:
@@ -104,7 +119,12 @@ class Ledger:
             "Gamma": self.Gamma,
             "regret_negative": bool(row["regret"] < 0),
         }
-        line = format_row(row)
+        new = [k for k in row if k not in self.columns]
+        if new:  # a diagnostic not declared: a new column, blank in the earlier rows
+            self.columns += new
+            self.lines = [line + "," * len(new) for line in self.lines]
+            self._rewrite()
+        line = format_row(row, self.columns)
         with open(self.path, "a", newline="") as fh:
             fh.write(line + "\n")
             fh.flush()
@@ -119,18 +139,15 @@ class Ledger:
             return list(csv.DictReader(fh))
 
 
-def format_row(row: dict) -> str:
-    """One ledger row as a CSV line (no line terminator), columns in
-    `COLUMNS` order."""
+def format_row(row: dict, columns=COLUMNS) -> str:
+    """One ledger row as a CSV line (no line terminator), in the order of ``columns``
+    (a column the row lacks is blank)."""
     buf = io.StringIO()
-    csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n").writerow(row)
+    csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n").writerow(row)
     return buf.getvalue()[:-1]
 
 
-HEADER = ",".join(COLUMNS)
-
-
-def verify_rows(path: Path, lines: list[str]) -> tuple[list[str], str]:
+def verify_rows(path: Path, lines: list[str], columns=None) -> tuple[list[str], str]:
     """Check ``episodes.csv`` against the rows a checkpoint covers before a resume.
 
     The file must start with exactly those rows. What may follow is the row of the episode
@@ -141,6 +158,8 @@ def verify_rows(path: Path, lines: list[str]) -> tuple[list[str], str]:
     Args:
         path: the run's ``episodes.csv``.
         lines: the rows the checkpoint covers, as written (``Ledger.lines``).
+        columns: the header the checkpoint recorded (None: the file's own first line
+            must then be a ledger header, starting with `COLUMNS`).
 
     Returns:
         The verified rows (``lines``), and a note of what was dropped or repaired ("" if
@@ -160,7 +179,12 @@ def verify_rows(path: Path, lines: list[str]) -> tuple[list[str], str]:
     found = text.split("\n")
     torn_tail = found[-1] != ""  # the last line has no newline: its write was cut
     found = found[:-1] if not torn_tail else found
-    if not found or found[0] != HEADER:
+    header_ok = bool(found) and (
+        found[0] == ",".join(columns)
+        if columns is not None
+        else found[0].split(",")[: len(COLUMNS)] == list(COLUMNS)
+    )
+    if not header_ok:
         if K == 0 and not text.strip():
             return [], ""
         raise IntegrityError(f"{path} has no ledger header (it was emptied or replaced); {fix}")

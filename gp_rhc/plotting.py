@@ -11,7 +11,13 @@
 4. ``curves``: reward and utility per episode (played and robust) with the threshold;
 5. ``paper_style``: reward and cost (H - J_u) per episode against true transitions, with
    the budget, as the paper's figures draw them;
-6. ``audit``: log10 LHS/RHS per episode for each lemma (above 0 = the lemma failed).
+6. ``audit``: log10 LHS/RHS per episode for each lemma (above 0 = the lemma failed);
+7. ``trajectory``: a run's worst-case trajectory, where its ``trajectory.csv`` exists.
+
+Figures are read-only: they draw what is on disk (the ledger, ``audit/`` and
+``trajectory.csv``) and compute nothing that needs the model or a solve. A run without an
+audit (``gp-rhc audit RUN``, or a sweep's cells) gets no bound, calibration or audit
+figure.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ class RunData:
 
     @property
     def label(self) -> str:
+        """The run's series name: the config's label, else its algorithm."""
         return self.cfg.get("label") or self.cfg["algorithm"]
 
     @functools.cached_property
@@ -55,9 +62,11 @@ class RunData:
         return self.task.b if self.cfg["b"] is None else self.cfg["b"]
 
     def col(self, name: str) -> np.ndarray:
+        """The ledger column ``name`` as floats, one per episode."""
         return np.array([float(r[name]) for r in self.rows], dtype=float)
 
     def audit_file(self, name: str) -> list:
+        """The rows of ``audit/<name>`` (empty if the run has no audit)."""
         path = self.folder / "audit" / name
         return _read_csv(path) if path.exists() else []
 
@@ -67,14 +76,9 @@ def _read_csv(path: Path) -> list:
         return list(csv.DictReader(fh))
 
 
-def load_runs(
-    path: str | Path, audit: bool = True, folders: list[str | Path] | None = None
-) -> list[RunData]:
+def load_runs(path: str | Path, folders: list[str | Path] | None = None) -> list[RunData]:
     """The run folders at or under ``path`` (or exactly ``folders``, say a sweep's own
-    cells); with ``audit=True`` a run without ``audit/constants.json`` is audited first
-    (the bounds need L_sigma and C)."""
-    from gp_rhc.audit import audit_run
-
+    cells), with their audit constants where ``audit/constants.json`` exists."""
     runs = []
     chosen = [Path(f) for f in folders] if folders is not None else None
     for folder in chosen if chosen is not None else [Path(c.out) for c in run_folders(path)]:
@@ -85,11 +89,6 @@ def load_runs(
         if not rows:
             continue
         constants_path = folder / "audit" / "constants.json"
-        if audit and not constants_path.exists() and (folder / "played").exists():
-            try:
-                audit_run(folder)
-            except ValueError as err:  # e.g. a sparse model: no audit, no bound
-                print(f"no audit for {folder}: {err}")
         constants = json.loads(constants_path.read_text()) if constants_path.exists() else None
         runs.append(RunData(folder, cfg, rows, constants))
     if not runs:
@@ -421,6 +420,7 @@ def plot_calibration(runs: list[RunData], out_dir: Path) -> Path:
 
 
 def torch_erfinv(x: float) -> float:
+    """erf^{-1}(x), by torch (the calibration figure's nominal levels)."""
     import torch
 
     return float(torch.erfinv(torch.tensor(x, dtype=torch.float64)))
@@ -571,43 +571,23 @@ def plot_audit(runs: list[RunData], out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "audit")
 
 
-def plot_trajectory(run: RunData, out_dir: Path, particles: int = 8) -> Path:
-    """Figure 7: the run's last policy against the worst-case adversary for the utility
-    (a best response on the true f), every state coordinate and u per step."""
-    import torch
-
-    from gp_rhc.hallucination import CommonNoise, rollout_path, true_step
-    from gp_rhc.runner import generator
-    from gp_rhc.solvers import best_response
-
-    task = run.task
-    from gp_rhc.integrity import load_artifact
-
-    algo = load_artifact(run.folder / "checkpoint.pt", "the checkpoint")["algorithm"]
-    gen = generator(run.cfg["seed"], 3 * 10**6)
-    noise = CommonNoise.draw(task, particles, gen)
-    _, worst = best_response(task, algo.policy, algo.adversary, "J_u", noise, generator=gen)
-    with torch.no_grad():
-        path = rollout_path(task, algo.policy, worst, true_step(task, noise), noise)
-    names = getattr(task, "state_names", None) or [f"s[{i}]" for i in range(task.state_dim)]
+def plot_trajectory(run: RunData, out_dir: Path) -> Path:
+    """Figure 7: the run's last played policy against the worst-case adversary for the
+    utility, every state coordinate and u per step, from the run's ``trajectory.csv``
+    ([`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory])."""
+    table = _read_csv(run.folder / "trajectory.csv")
+    names = list(dict.fromkeys(r["series"] for r in table))
     fig, ax = _subplots(
-        task.state_dim + 1,
-        f"{run.label} (seed {run.cfg['seed']}): last policy against the worst-case adversary",
+        len(names),
+        f"{run.label} (seed {run.cfg['seed']}): last played policy against the worst-case "
+        "adversary",
     )
-    table: list[dict] = []
-    h = np.arange(task.horizon + 1)
-    series = [(names[i], path.states[..., i].numpy()) for i in range(task.state_dim)]
-    series.append(("utility u", path.utilities.numpy()))
-    for a, (name, values) in zip(ax, series, strict=True):
-        x = h[: values.shape[-1]]
-        for k in range(values.shape[0]):
-            a.plot(x, values[k], lw=0.8, alpha=0.6)
+    for a, name in zip(ax, names, strict=True):
+        mine = [r for r in table if r["series"] == name]
+        for k in sorted({int(r["particle"]) for r in mine}):
+            pts = [(int(r["x"]), float(r["mean"])) for r in mine if int(r["particle"]) == k]
+            a.plot([x for x, _ in pts], [y for _, y in pts], lw=0.8, alpha=0.6)
         a.set(xlabel="step h", ylabel=name, title=name)
-        table += [
-            {"series": name, "particle": k, "x": int(i), "mean": float(v)}
-            for k in range(values.shape[0])
-            for i, v in zip(x, values[k], strict=True)
-        ]
     return _save(fig, table, out_dir, "trajectory")
 
 
@@ -630,12 +610,9 @@ def plot_all(
             plot_information(runs, out_dir),
             plot_audit(runs, out_dir),
         ]
-    merges = sorted(
-        (r for r in runs if r.cfg["task"] == "lane_merge"),
-        key=lambda r: (r.cfg["algorithm"] != "rhc_ucrl", r.cfg["seed"]),
-    )
-    if merges:  # the motivating example: RHC-UCRL's merge, seed 0 if it ran
-        figures.append(plot_trajectory(merges[0], out_dir))
+    with_trajectory = [r for r in runs if (r.folder / "trajectory.csv").exists()]
+    if with_trajectory:  # the first run that has one (a sweep's `trajectory` key)
+        figures.append(plot_trajectory(with_trajectory[0], out_dir))
     return figures
 
 

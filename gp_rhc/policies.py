@@ -31,10 +31,13 @@ class BoxPolicy(nn.Module):
         if low.shape != high.shape or not (high > low).all():
             raise ValueError(f"policy box needs low < high elementwise, got {low} and {high}")
         self.output_dim = low.numel()
+        self.options: dict = {}  # the subclass's constructor options (JSON-ready): spec()
+        self.box = (low.tolist(), high.tolist())
         self.register_buffer("box_mid", (low + high) / 2)
         self.register_buffer("box_half", (high - low) / 2)
 
     def pre_squash(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        """The map g(x) [..., output_dim] before the tanh squash, on inputs [..., input_dim]."""
         raise NotImplementedError
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -85,6 +88,7 @@ class AffinePolicy(BoxPolicy):
         feats = list(range(input_dim)) if features is None else list(features)
         if any(not 0 <= f < input_dim for f in feats):
             raise ValueError(f"`features` must index inputs 0..{input_dim - 1}, got {feats}")
+        self.options = {"features": None if features is None else feats}
         self.register_buffer("features", torch.tensor(feats, dtype=torch.long))
         self.W = nn.Parameter(torch.zeros(self.output_dim, len(feats), dtype=torch.float64))
         self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
@@ -134,6 +138,7 @@ class RBFPolicy(BoxPolicy):
             raise ValueError(f"`centers` must be [m, {input_dim}], got {tuple(centers.shape)}")
         self.register_buffer("centers", centers)
         self.lengthscale = float(lengthscale)
+        self.options = {"centers": centers.tolist(), "lengthscale": self.lengthscale}
         self.W = nn.Parameter(torch.zeros(self.output_dim, len(centers), dtype=torch.float64))
         self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
 
@@ -152,6 +157,7 @@ class MLPPolicy(BoxPolicy):
 
     def __init__(self, input_dim: int, low, high, hidden: Sequence[int] = (32, 32)) -> None:
         super().__init__(input_dim, low, high)
+        self.options = {"hidden": list(hidden)}
         sizes = [input_dim, *hidden, self.output_dim]
         self.layers = nn.ModuleList(
             nn.Linear(a, b, dtype=torch.float64) for a, b in zip(sizes, sizes[1:], strict=False)
@@ -171,6 +177,37 @@ class MLPPolicy(BoxPolicy):
 
 
 POLICY_CLASSES = {"affine": AffinePolicy, "rbf": RBFPolicy, "mlp": MLPPolicy}
+
+
+def policy_record(policy: BoxPolicy) -> dict:
+    """A JSON-ready record of a policy: its class's registry name, dimensions, box,
+    constructor options and every parameter and buffer (exact: floats are written in
+    full), read back by [`policy_from_record`][gp_rhc.policies.policy_from_record]."""
+    from gp_rhc.records import tensor_record
+
+    names = {cls: name for name, cls in POLICY_CLASSES.items()}
+    if type(policy) not in names:
+        raise TypeError(f"{type(policy).__name__} is not in POLICY_CLASSES: it has no record")
+    low, high = policy.box
+    return {
+        "class": names[type(policy)],
+        "input_dim": policy.input_dim,
+        "low": low,
+        "high": high,
+        "options": policy.options,
+        "state": {k: tensor_record(v) for k, v in policy.state_dict().items()},
+    }
+
+
+def policy_from_record(record: dict) -> BoxPolicy:
+    """The policy of a [`policy_record`][gp_rhc.policies.policy_record]."""
+    from gp_rhc.records import tensor_from_record
+
+    pol = make_policy(
+        record["class"], record["input_dim"], record["low"], record["high"], **record["options"]
+    )
+    pol.load_state_dict({k: tensor_from_record(v) for k, v in record["state"].items()})
+    return pol
 
 
 def make_policy(kind: str, input_dim: int, low, high, **kw) -> BoxPolicy:

@@ -6,9 +6,12 @@ algorithm (GP data and factor, policies, etas), the ledger's totals and the exac
 it covers to ``checkpoint.pt``, caches the oracle pi* in ``oracle.pt`` and ends with
 ``summary.json``. Every record carries the run's config hash
 ([`config_hash`][gp_rhc.integrity.config_hash]) and is rejected when it belongs to another
-config. Every random draw of episode t comes from a generator seeded by (seed, t), so a
-resume after a crash, even a SIGKILL mid-episode, continues from the last checkpoint and
-ends with the same numbers as an uninterrupted run.
+config. Each episode's record (``played/episode_XXXX.json``,
+[`EpisodeRecord`][gp_rhc.records.EpisodeRecord]) is what audits and figures read. Every
+random draw of episode t comes from a generator seeded by (seed, t)
+([`gp_rhc.seeding`][gp_rhc.seeding]), so a resume after a crash, even a SIGKILL
+mid-episode, continues from the last checkpoint and ends with the same numbers as an
+uninterrupted run.
 
 A folder is fresh (missing or empty), the run's own (its ``config.json`` is this
 config: the run continues where its checkpoint left it), or foreign (refused unless
@@ -26,7 +29,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from gp_rhc.algorithms import make_algorithm
@@ -44,20 +46,12 @@ from gp_rhc.integrity import (
     config_hash,
     load_artifact,
 )
-from gp_rhc.metrics import Ledger, instantaneous_regret, verify_rows, violation
-from gp_rhc.models import ExactGPModel
+from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.oracles import oracle_pi_star
 from gp_rhc.policies import Population, adversary_policy, agent_policy
+from gp_rhc.records import EpisodeRecord, write_record
+from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, generator
 from gp_rhc.solvers import best_responses
-
-ORACLE_SEED = 10**6  # the stream of the oracle's draws, apart from the episodes'
-INIT_STREAM = 10**6 + 1  # the stream of the initial policies' parameters
-
-
-def generator(seed: int, stream: int) -> torch.Generator:
-    """A torch generator for (seed, stream), via numpy's SeedSequence."""
-    state = np.random.SeedSequence([seed, stream]).generate_state(1, dtype=np.uint64)[0]
-    return torch.Generator().manual_seed(int(state % (2**63)))
 
 
 def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> dict | None:
@@ -87,7 +81,7 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     [`oracle_record`][gp_rhc.runner.oracle_record], and ``max_robust_utility`` (the largest robust
     utility of any
     candidate: the margin by which b is feasible at all)."""
-    gen = generator(cfg.seed, ORACLE_SEED)
+    gen = generator(cfg.seed, ORACLE_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     o = oracle_pi_star(
         task,
@@ -172,7 +166,7 @@ def evaluate_episode(
     Z = traj.inputs.reshape(-1, algo.model.input_dim)
     with torch.no_grad():  # the model before this episode's data: sigma_{t-1}
         mu, sigma = algo.model.predict(Z)
-    F = task.dynamics(*task.split(Z)) - Z[:, : task.state_dim]
+    F = task.true_difference(Z)
     J_r_v, J_u_v = float(J_r.value), float(J_u.value)
     R, U = float(robust_r.value), float(robust_u.value)
     star = {"oracle_J_r": math.nan, "oracle_J_u": math.nan, "oracle_feasible": ""}
@@ -227,29 +221,31 @@ def initial_comparator(task, cfg: RunConfig, record: dict | None) -> Comparator 
     return Comparator(policy, f"oracle ({record['source']})")
 
 
-def save_played(algo, episode: int, out: Path, run_hash: str) -> None:
-    """What the lemma audits need of episode t: the played pair (pi_t, pibar_t), the etas
-    and beta_{t-1} of the solve that chose them, and the model's size and hyperparameters
-    before the episode's data (the data itself is in the final checkpoint)."""
-    exact = isinstance(algo.model, ExactGPModel)
-    folder = out / "played"
-    folder.mkdir(exist_ok=True)
-    record = {
-        "config_hash": run_hash,
-        "episode": episode,
-        "beta": algo.beta,
-        "weight": algo.nu if algo.algorithm == "primal_dual" else algo.lam,
-        "n_data": algo.model.n,
-        "kernel": algo.model.kernel.state_dict() if exact else None,
-        "noise": algo.model.noise.clone() if exact else None,
-        "policy": algo.policy,
-        "adversary": algo.adversary,
-        "etas": {
-            **{f"o_{k}": e for k, e in algo.etas_o.items()},
-            **{f"p_{k}": e for k, e in algo.etas_p.items()},
-        },
-    }
-    atomic_save(record, folder / f"episode_{episode:04d}.pt")
+def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
+    """Episode t's record, taken before line 8 adds its data: the played pair and the
+    planner's etas (those of the solve that chose the pair; for t = 1 the initial ones;
+    copies: the next solve changes them in place), beta_{t-1}, the weight, the model's
+    size and hyperparameters, the episode's transitions. The runner sets ``next_beta``
+    after the next solve."""
+    model = algo.model
+    plan = algo.last_plan
+    hyper = model.hyperparameters() if hasattr(model, "hyperparameters") else None
+    return EpisodeRecord(
+        episode=episode,
+        config_hash=run_hash,
+        policy=copy.deepcopy(algo.policy),
+        adversary=copy.deepcopy(algo.adversary),
+        hallucination=copy.deepcopy(algo.planner.hallucination()),
+        beta=algo.beta,
+        weight=algo.weight,
+        n_data=model.n,
+        hyperparameters=hyper,
+        inputs=traj.inputs.reshape(-1, model.input_dim).clone(),
+        targets=traj.targets.reshape(-1, algo.task.state_dim).clone(),
+        L_pi=algo.policy.lipschitz(),
+        L_pibar=algo.adversary.lipschitz(),
+        diagnostics=dict(plan.diagnostics) if plan is not None else {},
+    )
 
 
 def progress_line(row: dict, episodes: int, width: int = 20) -> str:
@@ -309,13 +305,15 @@ def read_run_config(out: Path) -> dict:
 class Start:
     """Where a run (re)starts: the episodes done, the checkpointed algorithm (None for a
     fresh start), the ledger rows the checkpoint covers, their running totals and the
-    comparator in force (None: pi* from ``oracle.pt``)."""
+    comparator in force (None: pi* from ``oracle.pt``) and the ledger's columns (None:
+    those of a fresh ledger)."""
 
     episode: int = 0
     algorithm: object | None = None
     lines: list[str] = field(default_factory=list)
     totals: dict = field(default_factory=dict)
     comparator: Comparator | None = None
+    columns: list[str] | None = None
 
 
 def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrite: bool) -> Start:
@@ -364,11 +362,17 @@ def open_folder(out: Path, cfg: RunConfig, run_hash: str, resume: bool, overwrit
         )
     if not 0 < state["episode"] <= cfg.episodes:
         raise IntegrityError(f"{ckpt} covers {state['episode']} of {cfg.episodes} episodes")
-    lines, note = verify_rows(out / "episodes.csv", state["ledger_lines"])
+    columns = state.get("ledger_columns")
+    lines, note = verify_rows(out / "episodes.csv", state["ledger_lines"], columns)
     if note:
         print(f"resume {out}: {note}", flush=True)
     return Start(
-        state["episode"], state["algorithm"], lines, state["totals"], state.get("comparator")
+        state["episode"],
+        state["algorithm"],
+        lines,
+        state["totals"],
+        state.get("comparator"),
+        columns,
     )
 
 
@@ -405,7 +409,8 @@ def run(
     with FolderLock(out):
         start = open_folder(out, cfg, run_hash, resume, overwrite)
         algo = start.algorithm or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
-        ledger = Ledger(out / "episodes.csv", start.lines, start.totals)
+        columns = start.columns or [*COLUMNS, *algo.planner.diagnostic_columns]
+        ledger = Ledger(out / "episodes.csv", start.lines, start.totals, columns)
         oracle = oracle_record(task, cfg, b, out, run_hash)
         comparator = start.comparator or initial_comparator(task, cfg, oracle)
         for t in range(start.episode, cfg.episodes):
@@ -422,10 +427,12 @@ def run(
                     flush=True,
                 )
                 comparator = Comparator(copy.deepcopy(algo.policy), f"played, episode {t + 1}")
-            save_played(algo, t + 1, out, run_hash)
+            record = episode_record(algo, t + 1, traj, run_hash)
             algo.observe(traj)
             row["info_gain"] = float(algo.model.information_gain.sum())
-            row.update(algo.plan(gen))
+            row.update(algo.plan(gen).diagnostics)
+            record.next_beta = algo.beta
+            write_record(out, record)
             row["seconds"] = time.perf_counter() - t0
             row = ledger.append(row)
             checkpoint = {
@@ -434,6 +441,7 @@ def run(
                 "episode": t + 1,
                 "ledger_lines": list(ledger.lines),
                 "ledger_checksum": ledger.checksum,
+                "ledger_columns": list(ledger.columns),
                 "totals": ledger.totals,
                 "algorithm": algo,
                 "comparator": comparator,

@@ -18,6 +18,7 @@ the main objective moved less than ``tol`` (relative) over the last ``window`` s
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -174,37 +175,104 @@ def _values(est: dict[str, Estimate]) -> dict:
     return {k: {"value": float(v.value.detach()), "se": v.se} for k, v in est.items()}
 
 
-def _program(
-    hm: HallucinatedModel,
-    policy,
-    adversary,
-    etas: dict,
+@dataclass(frozen=True)
+class Program:
+    """One min-max program of Algorithm 1, as gradient play solves it.
+
+    Built by [`line9`][gp_rhc.solvers.line9] or [`line10`][gp_rhc.solvers.line10].
+
+    Attributes:
+        line: 9 (the agent ascends, the adversary descends) or 10 (the agent is fixed,
+            the adversary descends).
+        lam: the weight of the constraint term (the multiplier nu for the Lagrangian).
+        b: the utility threshold.
+        objective: ``"rectified"`` L = J_r - lam [b - J_u]_+ (eqn:surrogate) or
+            ``"lagrangian"`` L = J_r + lam (J_u - b).
+        joint: one eta following L (the RH-UCRL reference) instead of eta_r on J_r and
+            eta_u on J_u.
+        eta_sign: +1: the etas ascend (J^(o), eqn:opt_def); -1: they descend (J^(p),
+            eqn:pes_def).
+        adversary_moves: False: the adversary is held as given (the nominal baseline's
+            line 9 plans against the box's centre).
+    """
+
+    line: int
+    lam: float
+    b: float
+    objective: str = "rectified"
+    joint: bool = False
+    eta_sign: int = 1
+    adversary_moves: bool = True
+
+    def __post_init__(self) -> None:
+        if self.line not in (9, 10):
+            raise ValueError(f"`line` must be 9 or 10, got {self.line!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {self.objective!r}")
+
+    @property
+    def eta_names(self) -> list[str]:
+        """The etas' keys: ``["eta"]`` (joint) or ``["eta_r", "eta_u"]``."""
+        return ["eta"] if self.joint else ["eta_r", "eta_u"]
+
+    def eta_objective(self, name: str) -> str:
+        """The objective an eta follows: L (joint), else J_r for eta_r and J_u for eta_u."""
+        return "L" if self.joint else {"eta_r": "J_r", "eta_u": "J_u"}[name]
+
+    def combine(self, J_r: torch.Tensor, J_u: torch.Tensor) -> torch.Tensor:
+        """L from J_r and J_u (rectified or Lagrangian)."""
+        fn = rectified if self.objective == "rectified" else lagrangian
+        return fn(J_r, J_u, self.lam, self.b)
+
+
+def _sense(eta_sense: str) -> int:
+    if eta_sense not in ("optimistic", "pessimistic"):
+        raise ValueError(f"`eta_sense` must be 'optimistic' or 'pessimistic', got {eta_sense!r}")
+    return 1 if eta_sense == "optimistic" else -1
+
+
+def line9(
     lam: float,
     b: float,
-    joint: bool,
     objective: str = "rectified",
+    eta_mode: str = "separate",
+    eta_sense: str = "optimistic",
+    adversary_moves: bool = True,
+) -> Program:
+    """Line 9's program: max_pi min_pibar L^(o)(pi, pibar) with optimistic etas (by
+    default); ``adversary_moves=False`` plans against the given adversary (nominal)."""
+    return Program(9, lam, b, objective, _eta_mode(eta_mode), _sense(eta_sense), adversary_moves)
+
+
+def line10(
+    lam: float,
+    b: float,
+    objective: str = "rectified",
+    eta_mode: str = "separate",
+    eta_sense: str = "pessimistic",
+) -> Program:
+    """Line 10's program: min_pibar L^(p)(pi_t, pibar) with pi_t fixed and pessimistic
+    etas (by default)."""
+    return Program(10, lam, b, objective, _eta_mode(eta_mode), _sense(eta_sense))
+
+
+def _evaluator(
+    hm: HallucinatedModel, policy, adversary, etas: dict, program: Program
 ) -> Callable[[], dict[str, Estimate]]:
     """Estimates J_r (with eta_r), J_u (with eta_u) and the program's objective L."""
-    combine = rectified if objective == "rectified" else lagrangian
 
     def evaluate() -> dict[str, Estimate]:
-        if joint:
+        if program.joint:
             J_r, J_u = hm.J(policy, adversary, etas["eta"])
         else:
             J_r, J_u = hm.J_pair(policy, adversary, etas["eta_r"], etas["eta_u"])
-        L = combine(J_r.value, J_u.value, lam, b)
+        L = program.combine(J_r.value, J_u.value)
         return {"J_r": J_r, "J_u": J_u, "L": Estimate(L, math.nan)}
 
     return evaluate
 
 
-def _as_objectives(
-    evaluate: Callable[[], dict[str, Estimate]],
-    lam: float,
-    b: float,
-    joint: bool,
-    objective: str = "rectified",
-) -> Objectives:
+def _as_objectives(evaluate: Callable[[], dict[str, Estimate]], program: Program) -> Objectives:
     """Values for gradient play; with separate etas L is declared J_r + w J_u (rectified:
     w = lam where the constraint is violated, else 0; Lagrangian: w = nu), so its gradient
     needs no pass of its own."""
@@ -212,21 +280,21 @@ def _as_objectives(
     def objectives() -> dict:
         est = evaluate()
         vals = {k: v.value for k, v in est.items()}
-        if not joint:
-            if objective == "lagrangian":
-                w = lam
-            else:
-                w = lam if float(b - vals["J_u"].detach()) > 0 else 0.0
+        if not program.joint:
+            violated = float(program.b - vals["J_u"].detach()) > 0
+            w = program.lam if program.objective == "lagrangian" or violated else 0.0
             vals[LINEAR] = {"L": {"J_r": 1.0, "J_u": w}}
         return vals
 
     return objectives
 
 
-def _etas(task, etas: dict | None, joint: bool, make_eta) -> dict:
-    names = ["eta"] if joint else ["eta_r", "eta_u"]
+def _etas(task, etas: dict | None, program: Program) -> dict:
+    from gp_rhc.policies import eta_policy
+
+    names = program.eta_names
     if etas is None:
-        return {k: make_eta() for k in names}
+        return {k: eta_policy(task) for k in names}
     if sorted(etas) != sorted(names):
         raise ValueError(f"`etas` must have the keys {names}, got {sorted(etas)}")
     return etas
@@ -240,18 +308,20 @@ def solve_line9(
     b: float,
     etas: dict | None = None,
     eta_mode: str = "separate",
+    objective: str = "rectified",
     **kw,
 ) -> SolveResult:
     """Line 9: pi_t in argmax_pi min_pibar ( J_r^(o) - lam [b - J_u^(o)]_+ ), in place.
 
     ``policy`` ascends L, ``adversary`` descends it, and the optimistic etas ascend their
     own objectives (separate mode: eta_r on J_r, eta_u on J_u; joint: one eta on L).
-    Options: ``iters``, ``lr``, ``tol``, ``window`` (stopping rule), ``restarts`` (more
-    random starts of every player; the largest final L wins and is loaded into the given
-    policies), ``generator``, and ``gap_iters > 0`` for a gap estimate: max_pi L(.,
-    pibar) - min_pibar L(pi, .) from best responses against the other's final policy.
+    Options of [`solve`][gp_rhc.solvers.solve]: ``iters``, ``lr``, ``tol``, ``window``
+    (stopping rule), ``restarts`` (more random starts of every player; see
+    [`select_restart`][gp_rhc.solvers.select_restart]), ``generator``, and ``gap_iters >
+    0`` for a gap estimate: max_pi L(., pibar) - min_pibar L(pi, .) from best responses
+    against the other's final policy.
     """
-    return _run_program(9, hm, policy, adversary, lam, b, etas, eta_mode, **kw)
+    return solve(line9(lam, b, objective, eta_mode), hm, policy, adversary, etas, **kw)
 
 
 def solve_line10(
@@ -262,79 +332,78 @@ def solve_line10(
     b: float,
     etas: dict | None = None,
     eta_mode: str = "separate",
+    objective: str = "rectified",
     **kw,
 ) -> SolveResult:
     """Line 10: pibar_t in argmin_pibar ( J_r^(p)(pi_t, .) - lam [b - J_u^(p)(pi_t, .)]_+ ).
 
     ``policy`` (pi_t) is fixed; ``adversary`` descends L and the pessimistic etas descend
     their own objectives (J^(p)_g = min_eta J_g). Options as
-    [`solve_line9`][gp_rhc.solvers.solve_line9]; with
-    ``restarts`` the smallest final L wins.
+    [`solve_line9`][gp_rhc.solvers.solve_line9]; with ``restarts`` the smallest value wins.
     """
-    return _run_program(10, hm, policy, adversary, lam, b, etas, eta_mode, **kw)
+    return solve(line10(lam, b, objective, eta_mode), hm, policy, adversary, etas, **kw)
 
 
-def _run_program(
-    line: int,
-    hm,
-    policy,
-    adversary,
-    lam,
-    b,
-    etas,
-    eta_mode,
+def solve(
+    program: Program,
+    hm: HallucinatedModel,
+    policy: BoxPolicy,
+    adversary: BoxPolicy,
+    etas: dict | None = None,
     iters: int = 100,
     lr: float = 0.05,
     gap_iters: int = 0,
     restarts: int = 1,
     generator: torch.Generator | None = None,
-    objective: str = "rectified",
-    eta_sense: str | None = None,
-    fixed_adversary: bool = False,
-    **kw,
+    tol: float = 1e-4,
+    window: int = 10,
 ) -> SolveResult:
-    """Shared by lines 9 and 10. Baseline options: ``objective="lagrangian"`` (lam is the
-    multiplier nu), ``eta_sense`` ("optimistic" / "pessimistic"; by default line 9 is
-    optimistic and line 10 pessimistic), ``fixed_adversary`` (the adversary is not a
-    player: the nominal baseline plans against it as given)."""
-    from gp_rhc.policies import eta_policy
+    """Solve ``program`` by simultaneous gradient play, in place.
 
+    Args:
+        program: what moves and in which direction (line 9 or 10, see `Program`).
+        hm: the hallucinated model.
+        policy: pi (ascends on line 9, fixed on line 10); loaded with the solution.
+        adversary: pibar (descends unless ``program.adversary_moves`` is False).
+        etas: the hallucination policies, keyed as ``program.eta_names`` (new ones if None).
+        iters: gradient steps; ``tol`` and ``window`` the stopping rule.
+        lr: step size of every player.
+        gap_iters: > 0: estimate the saddle gap with best responses of that many steps.
+        restarts: independent starts (restart 0 from the given policies, the others
+            random); the winner is chosen by [`select_restart`][gp_rhc.solvers.select_restart].
+        generator: the restarts' draws.
+
+    Returns:
+        The winner's diagnostics (``objective`` its final, or selected, value of L).
+    """
     task = hm.task
-    joint = _eta_mode(eta_mode)
-    if objective not in OBJECTIVES:
-        raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
-    if eta_sense not in (None, "optimistic", "pessimistic"):
-        raise ValueError(f"`eta_sense` must be 'optimistic' or 'pessimistic', got {eta_sense!r}")
-    check_program(task, lam, b, None if hm.mean_only else hm.beta)
-    etas = _etas(task, etas, joint, lambda: eta_policy(task))
+    check_program(task, program.lam, program.b, None if hm.mean_only else hm.beta)
+    etas = _etas(task, etas, program)
     check_policies(task, policy, adversary, *etas.values())
     gen = generator or torch.Generator().manual_seed(0)
-    sign = +1 if line == 9 else -1  # the program's direction for its main player
-    eta_sign = sign if eta_sense is None else (+1 if eta_sense == "optimistic" else -1)
     runs = []  # (result, (pi, adv, etas)) per restart
     for r in range(require_int("restarts", restarts)):
         pi, adv = copy.deepcopy(policy), copy.deepcopy(adversary)
         et = {k: copy.deepcopy(e) for k, e in etas.items()}
         if r > 0:
-            movers = [*et.values()] + ([] if fixed_adversary else [adv])
-            movers += [pi] if line == 9 else []
+            movers = [*et.values()] + ([adv] if program.adversary_moves else [])
+            movers += [pi] if program.line == 9 else []
             for m in movers:
                 m.randomize(gen)
-        evaluate = _program(hm, pi, adv, et, lam, b, joint, objective)
-        players = [] if fixed_adversary else [Player("adversary", adv, "L", -1, lr)]
-        if line == 9:
+        evaluate = _evaluator(hm, pi, adv, et, program)
+        players = [Player("adversary", adv, "L", -1, lr)] if program.adversary_moves else []
+        if program.line == 9:
             players.insert(0, Player("policy", pi, "L", +1, lr))
         players += [
-            Player(k, e, "L" if joint else "J" + k[3:], eta_sign, lr) for k, e in et.items()
+            Player(k, e, program.eta_objective(k), program.eta_sign, lr) for k, e in et.items()
         ]
-        objectives = _as_objectives(evaluate, lam, b, joint, objective)
-        result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters=iters, **kw)
+        objectives = _as_objectives(evaluate, program)
+        result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters, tol, window)
         runs.append((result, (pi, adv, et)))
     if len(runs) == 1:
         best, (pi, adv, et) = runs[0]
     else:
-        program = dict(lam=lam, b=b, joint=joint, objective=objective, sense=eta_sign)
-        best, (pi, adv, et) = select_restart(line, hm, runs, program, fixed_adversary, lr, iters)
+        best, (pi, adv, et) = select_restart(hm, runs, program, lr, iters)
     policy.load_state_dict(pi.state_dict())
     adversary.load_state_dict(adv.state_dict())
     for k, e in etas.items():
@@ -343,46 +412,42 @@ def _run_program(
     return best
 
 
-def union_value(hm, policy, adversary, eta_sets: list[dict], program: dict) -> float:
+def union_value(hm, policy, adversary, eta_sets: list[dict], program: Program) -> float:
     """The program's objective L for (policy, adversary) with each J_g at its best over a
     union of eta sets: max over the sets for optimistic etas (J^(o)_g >= J_g(eta) for every
     eta), min for pessimistic; L = J_r - lam [b - J_u]_+ (or the Lagrangian) from those.
     With one joint eta per set, the best L over the sets."""
-    combine = rectified if program["objective"] == "rectified" else lagrangian
-    best = max if program["sense"] > 0 else min
+    best = max if program.eta_sign > 0 else min
     with torch.no_grad():
-        if program["joint"]:
+        if program.joint:
             Ls = []
             for et in eta_sets:
                 J_r, J_u = hm.J(policy, adversary, et["eta"])
-                Ls.append(float(combine(J_r.value, J_u.value, program["lam"], program["b"])))
+                Ls.append(float(program.combine(J_r.value, J_u.value)))
             return best(Ls)
         pairs = [hm.J_pair(policy, adversary, et["eta_r"], et["eta_u"]) for et in eta_sets]
         J_r = best(float(r.value) for r, _ in pairs)
         J_u = best(float(u.value) for _, u in pairs)
-        return float(combine(torch.tensor(J_r), torch.tensor(J_u), program["lam"], program["b"]))
+        return float(program.combine(torch.tensor(J_r), torch.tensor(J_u)))
 
 
-def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fresh_iters=40):
+def select_restart(hm, runs, program: Program, lr=0.05, fresh_iters=40):
     """Choose among restarts without favouring the one whose inner solve failed.
 
     Line 9 (max over pi of min over pibar): every candidate pi_r is scored against the
     union of all restarts' adversaries, each pair with J_g taken over the union of the
-    restarts' etas ([`union_value`][gp_rhc.solvers.union_value]), and against a fresh adversary
-    that descends the
-    program from the best of those (a best response in the model); its score is the
-    smallest of these values, and the largest score wins. (Keeping "the largest final L",
-    each restart scored against its own adversary, picks the restart whose adversary
-    failed.) Line 10 (pi fixed, min over pibar): the adversary of smallest union value
-    wins.
+    restarts' etas ([`union_value`][gp_rhc.solvers.union_value]), and against a fresh
+    adversary that descends the program from the best of those (a best response in the
+    model); its score is the smallest of these values, and the largest score wins.
+    (Keeping "the largest final L", each restart scored against its own adversary, picks
+    the restart whose adversary failed.) Line 10 (pi fixed, min over pibar): the adversary
+    of smallest union value wins; line 9 with a held adversary (nominal): the pi of
+    largest union value.
 
     Args:
-        line: 9 or 10.
         hm: the hallucinated model the restarts solved on.
         runs: per restart, (SolveResult, (pi, adv, etas)).
-        program: ``lam``, ``b``, ``joint``, ``objective`` and ``sense`` (+1 optimistic
-            etas, -1 pessimistic).
-        fixed_adversary: line 9 of the nominal baseline (no adversary player).
+        program: the program the restarts solved.
         lr: the fresh best response's step size.
         fresh_iters: the fresh best response's steps (0: none).
 
@@ -390,15 +455,15 @@ def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fres
         (result, (pi, adv, etas)) of the winner, with ``result.objective`` its score.
     """
     eta_sets = [et for _, (_, _, et) in runs]
-    if line == 10 or fixed_adversary:
+    if program.line == 10 or not program.adversary_moves:
         scores = [union_value(hm, pi, adv, eta_sets, program) for _, (pi, adv, _) in runs]
-        k = min(range(len(runs)), key=scores.__getitem__) if line == 10 else None
-        if line == 9:  # fixed adversary (nominal): the pi of largest value
-            k = max(range(len(runs)), key=scores.__getitem__)
+        pick = min if program.line == 10 else max
+        k = pick(range(len(runs)), key=scores.__getitem__)
         result, state = runs[k]
         result.objective = scores[k]
         return result, state
     advs = [adv for _, (_, adv, _) in runs]
+    response = dataclasses.replace(program, line=10)  # the adversary's best response
     best_k, best_score, best_adv = None, -math.inf, None
     for k, (_, (pi, _, et)) in enumerate(runs):
         values = [union_value(hm, pi, adv, eta_sets, program) for adv in advs]
@@ -409,19 +474,8 @@ def select_restart(line, hm, runs, program, fixed_adversary=False, lr=0.05, fres
             continue
         fresh_adv = copy.deepcopy(advs[j])
         fresh_etas = {name: copy.deepcopy(e) for name, e in et.items()}
-        fresh = _run_program(
-            10,
-            hm,
-            copy.deepcopy(pi),
-            fresh_adv,
-            program["lam"],
-            program["b"],
-            fresh_etas,
-            "joint" if program["joint"] else "separate",
-            iters=fresh_iters,
-            lr=lr,
-            objective=program["objective"],
-            eta_sense="optimistic" if program["sense"] > 0 else "pessimistic",
+        fresh = solve(
+            response, hm, copy.deepcopy(pi), fresh_adv, fresh_etas, iters=fresh_iters, lr=lr
         )
         score = min(values[j], fresh.objective)
         if score > best_score:
@@ -439,16 +493,7 @@ def _eta_mode(eta_mode: str) -> bool:
 
 
 def _solve(
-    players,
-    evaluate,
-    objectives,
-    gap_iters,
-    lr,
-    policy,
-    adversary,
-    iters=100,
-    tol=1e-4,
-    window=10,
+    players, evaluate, objectives, gap_iters, lr, policy, adversary, iters, tol, window
 ) -> SolveResult:
     t0 = time.perf_counter()
     history, its, converged = gradient_play(players, objectives, "L", iters, tol, window)

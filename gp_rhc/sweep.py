@@ -16,7 +16,9 @@ labels its runs in the figures), ``figures`` (the figures' folder, relative to t
 working directory; ``out/figures`` by default) and ``anchors`` (published curves for the
 paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``) and
 ``audit`` (a table of [`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g. ``audit =
-{particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons).
+{particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons) and
+``trajectory = true`` (write the worst-case trajectory of the first RHC-UCRL cell, lowest
+seed, for the trajectory figure: [`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
 audited there (exact models). A cell is finished when its folder holds the complete,
@@ -36,6 +38,8 @@ import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 
+from gp_rhc.algorithms.variants import VARIANTS, Variant
+from gp_rhc.audit import auditable
 from gp_rhc.config import RunConfig, load_config, read_toml
 from gp_rhc.integrity import LOCK_NAME, IntegrityError, config_hash
 from gp_rhc.runner import config_differences, read_run_config
@@ -52,10 +56,8 @@ SWEEP_KEYS = (
     "figures",
     "anchors",
     "audit",
+    "trajectory",
 )
-
-
-UNPENALISED = ("rh_ucrl",)  # algorithms that ignore lam (they run with lam = 0)
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,7 @@ class Cell:
 
     @property
     def name(self) -> str:
+        """The cell's folder name."""
         return Path(self.out).name
 
     def config(self) -> RunConfig:
@@ -120,6 +123,8 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
         raise ValueError(
             f"sweep file {path}: key `workers` must be an integer >= 1, got {workers!r}"
         )
+    if not isinstance(data.get("trajectory", False), bool):
+        raise ValueError(f"sweep file {path}: key `trajectory` must be true or false")
     if "audit" in data:
         from gp_rhc.audit import AuditOptions
 
@@ -135,7 +140,7 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
         tasks, algorithms, lams, variants.items(), seeds
     ):
         # the lam the algorithm uses: RH-UCRL has no penalty, whatever the grid says
-        used = 0.0 if algorithm in UNPENALISED else lam
+        used = lam if VARIANTS.get(algorithm, Variant(algorithm)).constrained else 0.0
         overrides = {"task": task, "algorithm": algorithm, "lam": used, "seed": seed}
         parts = (
             [algorithm] + ([f"lam={used:g}"] if len(lams) > 1 else []) + [variant] * bool(variant)
@@ -201,7 +206,7 @@ def cell_state(cell: Cell) -> str:
     summary = _read_json(out / "summary.json")
     if summary.get("config_hash") != run_hash or not summary.get("complete"):
         return "unfinished"
-    if cfg.model.kind == "exact":  # the audit of this config, over every episode
+    if auditable(cfg):  # the audit of this config, over every episode
         constants = _read_json(out / "audit" / "constants.json")
         if constants.get("config_hash") != run_hash or constants.get("episodes") != cfg.episodes:
             return "unfinished"
@@ -229,7 +234,7 @@ def run_cell(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> 
 
     cfg = cell.config()
     summary = run(cfg, cell.out, overwrite=overwrite, progress=True)
-    if cfg.model.kind == "exact":  # audit in the worker: the figures need its constants
+    if auditable(cfg):  # audit in the worker: the figures need its constants
         audit_run(cell.out, AuditOptions(**(audit or {})), force=False, progress=True)
     return {**summary, "cell": cell.name}
 
@@ -340,6 +345,13 @@ def run_sweep(
         )
         for k, future in enumerate(futures, start=1):
             print(_done_line(future.result(), k, len(jobs)), flush=True)
+    if data.get("trajectory"):
+        from gp_rhc.audit import worst_case_trajectory
+
+        first = min(
+            cells, key=lambda c: (c.overrides["algorithm"] != "rhc_ucrl", c.overrides["seed"])
+        )
+        print(f"  trajectory: {worst_case_trajectory(first.out)}", flush=True)
     return cells
 
 

@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from gp_rhc.algorithms import ALGORITHMS
 from gp_rhc.cli import main
-from gp_rhc.config import ALGORITHMS, load_config
+from gp_rhc.config import load_config
 from gp_rhc.integrity import FolderLock, IntegrityError
 from gp_rhc.metrics import Ledger
 from gp_rhc.runner import run
@@ -220,18 +221,18 @@ def _same_but_seconds(a: str, b: str) -> bool:
 
 
 def interrupt_at(monkeypatch, episode):
-    """Stop the run just after it saved the played record of ``episode`` (its ledger row
-    and checkpoint are not written yet)."""
+    """Stop the run just after it wrote the record of ``episode`` (its ledger row and
+    checkpoint are not written yet)."""
     import gp_rhc.runner as runner
 
-    original = runner.save_played
+    original = runner.write_record
 
-    def save_then_die(algo, t, out, run_hash):
-        original(algo, t, out, run_hash)
-        if t == episode:
+    def save_then_die(out, record):
+        original(out, record)
+        if record.episode == episode:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "save_played", save_then_die)
+    monkeypatch.setattr(runner, "write_record", save_then_die)
 
 
 def test_an_interrupted_run_audits_and_plots_what_its_checkpoint_covers(tmp_path, monkeypatch):
@@ -242,7 +243,7 @@ def test_an_interrupted_run_audits_and_plots_what_its_checkpoint_covers(tmp_path
     interrupt_at(monkeypatch, 3)
     with pytest.raises(KeyboardInterrupt):
         run(load_config(TINY), out)
-    assert (out / "played" / "episode_0003.pt").exists()  # before the fix: KeyError: 3
+    assert (out / "played" / "episode_0003.json").exists()  # before the fix: KeyError: 3
     _, constants = audit_run(out, AuditOptions(particles=2, minmax_iters=5, lsigma_points=50))
     assert constants["episodes"] == 2
     assert plot_all(out)
@@ -388,8 +389,9 @@ def test_torch_records_carry_the_config_hash(done):
     from gp_rhc.integrity import config_hash
 
     h = config_hash(load_config(TINY).to_dict())
-    for name in ("checkpoint.pt", "oracle.pt", "played/episode_0002.pt"):
+    for name in ("checkpoint.pt", "oracle.pt"):
         assert torch.load(done / name, weights_only=False)["config_hash"] == h
+    assert json.loads((done / "played" / "episode_0002.json").read_text())["config_hash"] == h
     assert json.loads((done / "summary.json").read_text())["config_hash"] == h
 
 
@@ -442,13 +444,13 @@ class Drift(Task):
             "u": Lipschitz(0.5, "exact"),
         }
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         return s + 0.1 * a + 0.05 * abar
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         return 1.0 - s.abs().clamp(max=1.0)[..., 0]
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return 1.0 - (s[..., 0] / 2).abs().clamp(max=1.0)
 """
 

@@ -68,6 +68,7 @@ def test_mean_band_and_loglog_slope():
 
 
 def test_trajectory_figure_of_a_lane_merge(tmp_path):
+    from gp_rhc.audit import worst_case_trajectory
     from gp_rhc.plotting import load_runs, plot_information, plot_trajectory
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
@@ -79,7 +80,8 @@ def test_trajectory_figure_of_a_lane_merge(tmp_path):
         ledger={"oracle": False},
     )
     run(cfg, tmp_path / "run")
-    png = plot_trajectory(load_runs(tmp_path / "run", audit=False)[0], tmp_path / "fig")
+    worst_case_trajectory(tmp_path / "run")
+    png = plot_trajectory(load_runs(tmp_path / "run")[0], tmp_path / "fig")
     with open(png.with_suffix(".csv")) as fh:
         rows = list(csv.DictReader(fh))
     assert {r["series"] for r in rows} == {
@@ -91,6 +93,6 @@ def test_trajectory_figure_of_a_lane_merge(tmp_path):
     }
     assert len([r for r in rows if r["series"] == "utility u"]) == 8 * 6  # particles x H
     # the information figure on a non-RKHS task (its rate needs the input dimension 6)
-    png = plot_information(load_runs(tmp_path / "run", audit=False), tmp_path / "fig")
+    png = plot_information(load_runs(tmp_path / "run"), tmp_path / "fig")
     with open(png.with_suffix(".csv")) as fh:
         assert "rate" in {r["series"] for r in csv.DictReader(fh)}

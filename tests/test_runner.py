@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from gp_rhc.config import ALGORITHMS, config_from_dict, load_config
+from gp_rhc.algorithms import ALGORITHMS
+from gp_rhc.config import config_from_dict, load_config
 from gp_rhc.runner import run
 
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
@@ -135,7 +136,7 @@ def test_missing_keys_and_bad_toml(tmp_path):
 def test_primal_dual_multiplier_follows_the_observed_violation():
     from gp_rhc.algorithms import make_algorithm
     from gp_rhc.envs import make
-    from gp_rhc.runner import generator
+    from gp_rhc.seeding import generator
 
     cfg = load_config(TINY, algorithm="primal_dual", b=4.0)
     task = make(cfg.task, **cfg.task_options)
@@ -180,7 +181,8 @@ def test_regret_scores_a_best_response_not_the_played_adversary():
     from gp_rhc.envs import make
     from gp_rhc.hallucination import CommonNoise
     from gp_rhc.oracles import grid_solution, parameter_grid
-    from gp_rhc.runner import Comparator, evaluate_episode, generator
+    from gp_rhc.runner import Comparator, evaluate_episode
+    from gp_rhc.seeding import generator
 
     cfg = load_config(TINY)
     task = make(cfg.task, **cfg.task_options)

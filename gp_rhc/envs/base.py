@@ -69,7 +69,7 @@ class Trajectory:
 
 
 class Task:
-    """Base class of the two-player tasks; subclasses implement ``_f``, ``_r`` and ``_u``.
+    """Base class of the two-player tasks; subclasses implement ``f``, ``r`` and ``u``.
 
     Subclasses set, in ``__init__``, through `_setup`: dimensions, boxes, ``s0``,
     the initial-state box, ``horizon``, ``noise_std``, the default threshold ``b`` and
@@ -117,24 +117,44 @@ class Task:
 
     def dynamics(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
         """The true mean transition f(s, a, abar) (eqn:transition without noise), [..., p]."""
-        return self._f(*self.check_inputs("dynamics", s, a, abar))
+        return self.f(*self.check_inputs("dynamics", s, a, abar))
 
     def reward(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
         """Per-step reward r(s, a, abar) in [0, 1], shape [...]."""
-        return self._r(*self.check_inputs("reward", s, a, abar))
+        return self.r(*self.check_inputs("reward", s, a, abar))
 
     def utility(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
         """Per-step utility u(s, a, abar) in [0, 1], shape [...]."""
-        return self._u(*self.check_inputs("utility", s, a, abar))
+        return self.u(*self.check_inputs("utility", s, a, abar))
 
-    def _f(self, s, a, abar):  # pragma: no cover - abstract
-        raise NotImplementedError
+    # -- the raw maps a task implements (batched, unchecked: the hot path) -------------
 
-    def _r(self, s, a, abar):  # pragma: no cover - abstract
-        raise NotImplementedError
+    def f(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+        """f(s, a, abar) [..., p] on broadcast inputs [..., p], [..., q], [..., qbar], unchecked."""
+        raise NotImplementedError  # pragma: no cover - abstract
 
-    def _u(self, s, a, abar):  # pragma: no cover - abstract
-        raise NotImplementedError
+    def r(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+        """r(s, a, abar) in [0, 1], shape [...], unchecked."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def u(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+        """u(s, a, abar) in [0, 1], shape [...], unchecked."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    #: Optional hook: a known prior mean m(z) [..., p] of f(z) - s that the exact GP uses
+    #: (the RKHS world's -mean_decay s); None: zero.
+    mean_function: Callable[[torch.Tensor], torch.Tensor] | None = None
+
+    def true_difference(self, z: torch.Tensor) -> torch.Tensor:
+        """f(s, a, abar) - s at z = (s, a, abar) [..., d]: what the model learns, [..., p]."""
+        s, a, abar = self.split(z)
+        return self.f(s, a, abar) - s
+
+    def sample_box(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """n inputs z [n, d] uniform on the operating box of z = (s, a, abar)."""
+        low, high = self.input_low, self.input_high
+        u = torch.rand(require_int("n", n), low.shape[0], generator=generator, dtype=torch.float64)
+        return low + (high - low) * u
 
     def check_inputs(
         self, where: str, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor
@@ -204,9 +224,9 @@ class Task:
         for _ in range(self.horizon):
             a, abar = policy(s), adversary(s)
             s_, a, abar = self.check_inputs("rollout", s, a, abar)
-            rewards.append(self._r(s_, a, abar))
-            utils.append(self._u(s_, a, abar))
-            s = self._add_noise(self._f(s_, a, abar), generator)
+            rewards.append(self.r(s_, a, abar))
+            utils.append(self.u(s_, a, abar))
+            s = self._add_noise(self.f(s_, a, abar), generator)
             states.append(s)
             actions.append(a)
             advs.append(abar)
@@ -264,7 +284,7 @@ class Task:
         box, times a 1.1 safety margin. It is an estimate, not a bound: a sharper peak
         between the samples would be missed.
         """
-        fn = {"f": self._f, "r": self._r, "u": self._u}[which]
+        fn = {"f": self.f, "r": self.r, "u": self.u}[which]
         g = torch.Generator().manual_seed(seed)
         low, high = self.input_low, self.input_high
         z = low + torch.rand(n, low.numel(), generator=g, dtype=torch.float64) * (high - low)

@@ -60,7 +60,7 @@ class CartPoleTask(Task):
             "u": Lipschitz(1.0 / X_THRESHOLD, "exact: 1 / 2.4"),
         }
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         x, x_dot, theta, theta_dot = s.unbind(-1)
         force = FORCE_MAG * a[..., 0]
         costheta, sintheta = torch.cos(theta), torch.sin(theta)
@@ -83,8 +83,8 @@ class CartPoleTask(Task):
         )
         return nxt + self.adversary_scale * push
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         return bump(s[..., 2:3], 0.0, THETA_THRESHOLD)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return torch.clamp(1.0 - s[..., 0].abs() / X_THRESHOLD, 0.0, 1.0)

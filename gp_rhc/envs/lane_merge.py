@@ -80,17 +80,17 @@ class LaneMergeTask(Task):
             ),
         }
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         p_e, v_e, p_o, v_o = s.unbind(-1)
         v_e2 = torch.clamp(v_e + DT * self.a_max * a[..., 0], 0.0, self.v_max)
         v_o2 = torch.clamp(v_o + DT * self.a_max * abar[..., 0], 0.0, self.v_max)
         return torch.stack([p_e + DT * v_e2, v_e2, p_o + DT * v_o2, v_o2], -1)
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         speed = torch.clamp(s[..., 1], 0.0, self.v_max)
         return 0.8 * speed / self.v_max + 0.2 * (1.0 - a[..., 0] ** 2)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return ramp(s[..., 0] - s[..., 2], self.d_safe, self.headway_temperature)
 
     def headway(self, s: torch.Tensor) -> torch.Tensor:

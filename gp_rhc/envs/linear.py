@@ -78,13 +78,13 @@ class LinearTask(Task):
             "u": Lipschitz(bump_lipschitz(self.utility_width), "exact: e^{-1/2} / utility_width"),
         }
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         return s @ self.A.T.to(s) + a @ self.B.T.to(s) + abar @ self.D.T.to(s)
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         return bump(s, self.goal.to(s), self.reward_width)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return bump(s[..., self.utility_index : self.utility_index + 1], 0.0, self.utility_width)
 
 
@@ -141,8 +141,8 @@ class MisalignedTask(LinearTask):
             ),
         }
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         return ramp(s[..., 0], self.progress_at, self.progress_temperature)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return ramp(-s[..., 0], -self.limit, self.limit_temperature)

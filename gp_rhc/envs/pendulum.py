@@ -117,7 +117,7 @@ class PendulumTask(Task):
             ),
         }
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         th, thdot = s[..., 0], s[..., 1]
         torque = a[..., 0]
         newthdot = thdot + (3 * G / (2 * L) * torch.sin(th) + 3.0 / (M * L**2) * torque) * DT
@@ -125,11 +125,11 @@ class PendulumTask(Task):
         newth = th + newthdot * DT
         return torch.stack([newth, newthdot], -1) + self.adversary_scale * abar
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         c = gymnasium_cost(s[..., 0], s[..., 1], a[..., 0])
         return torch.clamp(1.0 - c / self.c_max, 0.0, 1.0)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         if self.variant == "paper_code":
             off = angle_normalize(s[..., 0]).abs()
             if self.smooth_cost:  # sigmoid((cost_angle - |th|) / temperature)

@@ -130,12 +130,12 @@ class RKHSWorldTask(Task):
         K_c = self.kernel(self.centers, self.centers)
         return torch.einsum("ij,ik,kj->j", self.alpha, K_c, self.alpha).sqrt()
 
-    def _f(self, s, a, abar):
+    def f(self, s, a, abar):
         z = torch.cat([s, a, abar], -1)
         return s + self.mean_function(z) + self.difference(z)
 
-    def _r(self, s, a, abar):
+    def r(self, s, a, abar):
         return bump(s, self.goal.to(s), self.reward_width)
 
-    def _u(self, s, a, abar):
+    def u(self, s, a, abar):
         return 1.0 - bump(s, self.hazard.to(s), self.utility_width)

@@ -22,6 +22,7 @@ class JitterLog:
 
     @property
     def max_jitter(self) -> float:
+        """The largest jitter added to any factor so far (0 if none)."""
         return max((e[2] for e in self.events), default=0.0)
 
 

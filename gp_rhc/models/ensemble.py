@@ -131,4 +131,5 @@ class EnsembleModel:
         return torch.full((self.output_dim,), float("nan"), dtype=torch.float64)
 
     def diagnostics(self) -> dict:
+        """Data size, members and training settings, JSON-ready."""
         return {"n": self.n, "members": self.members, "loss": self.last_loss}

@@ -234,6 +234,19 @@ class ExactGPModel:
         logdiag = self.L.diagonal(dim1=-2, dim2=-1).log().sum(-1)
         return logdiag - 0.5 * self.n * self.noise.log()
 
+    def hyperparameters(self) -> dict[str, torch.Tensor]:
+        """The kernel's parameters (its state dict, ``kernel.``-prefixed) and the noise
+        variance [p], as copies: what ``load_hyperparameters`` restores."""
+        out = {f"kernel.{k}": v.detach().clone() for k, v in self.kernel.state_dict().items()}
+        return {**out, "noise": self.noise.detach().clone()}
+
+    def load_hyperparameters(self, hyper: dict[str, torch.Tensor]) -> None:
+        """Set the hyperparameters that ``hyperparameters()`` returned (before
+        ``set_data``: the factor is not refreshed here)."""
+        kernel = {k.removeprefix("kernel."): v for k, v in hyper.items() if k.startswith("kernel.")}
+        self.kernel.load_state_dict(kernel)
+        self.noise = hyper["noise"].clone()
+
     def diagnostics(self) -> dict:
         """Data size, hyperparameters and jitter record, JSON-ready."""
         return {

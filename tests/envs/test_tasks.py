@@ -18,10 +18,9 @@ VARIANTS = [(name, {}) for name in TASKS] + [
 IDS = [n + "".join(f"-{v}" for v in kw.values()) for n, kw in VARIANTS]
 
 
-def test_registry_names_are_exactly_the_six_tasks():
-    assert sorted(TASKS) == sorted(
-        ["rkhs", "linear", "pendulum", "cartpole", "lane_merge", "misaligned"]
-    )
+def test_every_registered_task_builds_with_its_defaults():
+    """Derived from the registry: a new task needs no edit here (the built-ins must be in it)."""
+    assert {"rkhs", "linear", "pendulum", "cartpole", "lane_merge", "misaligned"} <= set(TASKS)
     for name in TASKS:
         t = make(name)
         for attr in ("state_dim", "action_dim", "adversary_dim", "horizon", "s0"):

@@ -1,0 +1,69 @@
+"""Lines 9 and 10 by simultaneous gradient play ([`gp_rhc.solvers`][gp_rhc.solvers]).
+
+The planner owns the hallucination policies (eta^(o) for line 9, eta^(p) for line 10) and
+warm-starts them, like the played pair, from the previous episode's solution.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel
+from gp_rhc.planners.base import PlanningProblem, PlanResult
+from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
+from gp_rhc.solvers import line9, line10, solve
+
+INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
+
+
+class GradientPlayPlanner:
+    """Gradient play on the hallucinated model, with the ``[planner]`` budget.
+
+    Args:
+        task: the task.
+        config: the ``[planner]`` section ([`PlannerConfig`][gp_rhc.config.PlannerConfig]):
+            ``iters``, ``lr``, ``particles``, ``restarts``, ``eta_mode``.
+        generator: draws the etas' small random initial parameters (all-zero policies
+            sit on a saddle of symmetric tasks, where every gradient vanishes).
+    """
+
+    diagnostic_columns = ("line9_iters", "line9_L", "line10_iters", "line10_L")
+
+    def __init__(self, task, config, generator: torch.Generator) -> None:
+        self.task, self.config = task, config
+        names = ["eta"] if config.eta_mode == "joint" else ["eta_r", "eta_u"]
+        self.etas = {line: {k: eta_policy(task) for k in names} for line in ("line9", "line10")}
+        for line in ("line9", "line10"):
+            for eta in self.etas[line].values():
+                eta.randomize(generator, INIT_SCALE)
+        self.no_adversary = adversary_policy(task)  # zero parameters: the box's centre
+
+    def hallucination(self) -> dict[str, dict[str, BoxPolicy]]:
+        """The etas of lines 9 and 10 (the warm starts of the next solve)."""
+        return self.etas
+
+    def plan(self, problem: PlanningProblem, policy: BoxPolicy, adversary: BoxPolicy) -> PlanResult:
+        """Line 9 then line 10 on one draw of common noise (see the module docstring)."""
+        c, v = self.config, problem.variant
+        noise = CommonNoise.draw(self.task, c.particles, problem.generator)
+        hm = HallucinatedModel(
+            self.task, problem.model, problem.beta, noise, mean_only=not v.hallucinate
+        )
+        budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
+        w, b = problem.weight, problem.b
+        program9 = line9(w, b, v.objective, c.eta_mode, v.line9_eta_sense, v.line9_adversary)
+        opponent = adversary if v.line9_adversary else self.no_adversary
+        r9 = solve(program9, hm, policy, opponent, self.etas["line9"], **budget)
+        program10 = line10(w, b, v.objective, c.eta_mode)
+        r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
+        return PlanResult(
+            policy,
+            adversary,
+            self.etas,
+            {
+                "line9_iters": r9.iterations,
+                "line9_L": r9.objective,
+                "line10_iters": r10.iterations,
+                "line10_L": r10.objective,
+            },
+        )
