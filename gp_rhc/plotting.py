@@ -187,6 +187,8 @@ def _save(fig, table: list[dict], out_dir: Path, name: str) -> Path:
     """Save the figure as PNG and SVG and its data as CSV; returns the PNG's path."""
     import matplotlib.pyplot as plt
 
+    for a in fig.axes:
+        _linear_if_nothing_positive(a)
     out_dir.mkdir(parents=True, exist_ok=True)
     png = out_dir / f"{name}.png"
     fig.savefig(png, dpi=110)
@@ -198,6 +200,27 @@ def _save(fig, table: list[dict], out_dir: Path, name: str) -> Path:
         writer.writeheader()
         writer.writerows(table)
     return png
+
+
+def _linear_if_nothing_positive(a) -> None:
+    """A log y axis with no positive value to draw (R_T unknown without an oracle, V_T = 0
+    throughout) cannot be drawn: it becomes linear and says so."""
+    if a.get_yscale() != "log":
+        return
+    ys = [np.asarray(line.get_ydata(), dtype=float) for line in a.get_lines()]
+    if any(np.isfinite(y[y > 0]).any() for y in ys if y.size):
+        return
+    for c in list(a.collections):  # bands of nothing
+        c.remove()
+    a.set_xscale("linear")
+    a.set_yscale("linear")
+    a.text(
+        0.5,
+        0.5,
+        "nothing positive to draw (unknown, or 0 throughout)",
+        transform=a.transAxes,
+        ha="center",
+    )
 
 
 def _subplots(n: int, title: str):

@@ -87,11 +87,8 @@ def public_members():
                 yield f"{info.name}.{name}", obj
             if inspect.isclass(obj):
                 for attr, member in vars(obj).items():
-                    if attr.startswith("_"):
-                        continue
-                    if isinstance(member, property | staticmethod | classmethod):
-                        yield f"{info.name}.{name}.{attr}", getattr(obj, attr)
-                    elif inspect.isfunction(member):
+                    wrapped = isinstance(member, property | staticmethod | classmethod)
+                    if not attr.startswith("_") and (wrapped or inspect.isfunction(member)):
                         yield f"{info.name}.{name}.{attr}", getattr(obj, attr)
 
 
@@ -113,7 +110,8 @@ def test_every_config_field_has_a_one_line_doc():
         f"{cls.__name__}.{f.name}"
         for cls in sections
         for f in dataclasses.fields(cls)
-        if not dataclasses.is_dataclass(f.type) and not f.metadata.get("doc")
+        if not dataclasses.is_dataclass(f.type)
+        and not f.metadata.get("doc")
         and f.name not in ("model", "beta", "planner", "ledger")
     ]
     assert not missing, missing

@@ -21,13 +21,31 @@ PAGE = (ROOT / "docs" / "extending.md").read_text()
 
 @pytest.fixture
 def plugin(monkeypatch):
-    """Import an example module as a plugin (from the examples folder)."""
+    """Import (or re-import) an example module as a plugin, from the examples folder, with
+    every registry restored afterwards: each test registers its example afresh."""
+    from gp_rhc.algorithms import VARIANTS
+    from gp_rhc.envs import TASKS
+    from gp_rhc.models.base import MODELS
+    from gp_rhc.planners import PLANNERS
+
+    registries = (TASKS, PLANNERS, MODELS, VARIANTS)
+    saved = [dict(r) for r in registries]
     monkeypatch.syspath_prepend(str(EXAMPLES))
 
     def load(name: str):
-        return importlib.import_module(name)
+        for registry, names in zip(registries, EXAMPLE_NAMES, strict=True):
+            for key in names:
+                registry.pop(key, None)
+        module = importlib.import_module(name)
+        return importlib.reload(module)
 
-    return load
+    yield load
+    for registry, old in zip(registries, saved, strict=True):
+        registry.clear()
+        registry.update(old)
+
+
+EXAMPLE_NAMES = (["drift"], ["grid_mean"], ["exact_task_noise"], ["nominal_unconstrained"])
 
 
 @pytest.mark.parametrize(
@@ -90,3 +108,50 @@ def test_a_model_in_one_file(plugin, tmp_path):
     assert json.loads((tmp_path / "run" / "config.json").read_text())["model"]["kind"] == (
         "exact_task_noise"
     )
+
+
+def test_every_command_honours_plugins_in_fresh_processes(tmp_path):
+    """A planner, a model and a baseline from modules of their own (GP_RHC_PLUGINS), in one
+    config, through `check`, `run`, `--resume`, `audit`, `plot` and a 2-worker `sweep`
+    (fresh processes); without the variable the config is refused by name."""
+    import os
+    import subprocess
+    import sys
+
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(EXAMPLES),
+        "GP_RHC_PLUGINS": "grid_planner,task_noise_gp,nominal_unconstrained",
+    }
+    cfg = tmp_path / "plugins.toml"
+    cfg.write_text(
+        TINY.read_text()
+        .replace('algorithm = "rhc_ucrl"', 'algorithm = "nominal_unconstrained"')
+        .replace("episodes = 3", "episodes = 2")
+        .replace("[model]\n", '[model]\nkind = "exact_task_noise"\n')
+        .replace("[planner]\n", '[planner]\nkind = "grid_mean"\noptions = {points = 2}\n')
+        .replace("[ledger]\n", "[ledger]\noracle = false\n")
+    )
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'base = "{cfg}"\nout = "{tmp_path / "out"}"\nseeds = [0, 1]\n'
+        'algorithms = ["nominal_unconstrained"]\nworkers = 2\n'
+        "audit = {particles = 2, minmax_iters = 3, lsigma_points = 50}\n"
+    )
+    one = tmp_path / "one"
+    cli = [sys.executable, "-m", "gp_rhc.cli"]
+    for argv in (
+        ["check", str(cfg)],
+        ["run", str(cfg), "--out", str(one)],
+        ["run", "--resume", str(one)],
+        ["audit", str(one), "--particles", "2"],
+        ["plot", str(one)],
+        ["sweep", str(sweep)],
+    ):
+        done = subprocess.run([*cli, *argv], env=env, capture_output=True, text=True)
+        assert done.returncode in (0, 1), (argv, done.stderr[-2000:])  # check: 1 = infeasible
+    assert "grid_value" in (one / "episodes.csv").read_text().splitlines()[0]
+    assert len(list((tmp_path / "out").glob("*/audit/constants.json"))) == 2
+    bare = {k: v for k, v in env.items() if k != "GP_RHC_PLUGINS"}
+    done = subprocess.run([*cli, "run", str(cfg)], env=bare, capture_output=True, text=True)
+    assert done.returncode == 2 and "nominal_unconstrained" in done.stderr

@@ -215,9 +215,17 @@ def test_a_kill_during_the_resume_rewrite_loses_no_row(finished_run, tmp_path, m
 
 
 def _same_but_seconds(a: str, b: str) -> bool:
-    ra = [r.split(",")[:-1] for r in a.splitlines()]
-    rb = [r.split(",")[:-1] for r in b.splitlines()]
-    return ra == rb
+    """Two ledgers equal in every column but the wall-clock ``seconds``."""
+    import csv
+    import io
+
+    def rows(text):
+        return [
+            {k: v for k, v in r.items() if k != "seconds"}
+            for r in csv.DictReader(io.StringIO(text))
+        ]
+
+    return rows(a) == rows(b)
 
 
 def interrupt_at(monkeypatch, episode):
@@ -426,33 +434,7 @@ def test_every_algorithm_runs_audits_and_plots(tmp_path, algorithm, capsys):
 # -- tasks registered from outside the package ----------------------------------------
 
 
-DRIFT = """
-from gp_rhc.envs.base import Lipschitz, Task
-
-
-class Drift(Task):
-    name = "drift"
-
-    def __init__(self, horizon: int = 4, noise_std: float = 0.01, b: float = 2.0):
-        self._setup(
-            state_low=[-2.0], state_high=[2.0], action_low=[-1.0], action_high=[1.0],
-            adversary_low=[-1.0], adversary_high=[1.0], s0=[0.0],
-            horizon=horizon, noise_std=noise_std, b=b,
-        )
-        self.lipschitz = {
-            "f": Lipschitz(1.0063, "exact"), "r": Lipschitz(1.0, "exact"),
-            "u": Lipschitz(0.5, "exact"),
-        }
-
-    def f(self, s, a, abar):
-        return s + 0.1 * a + 0.05 * abar
-
-    def r(self, s, a, abar):
-        return 1.0 - s.abs().clamp(max=1.0)[..., 0]
-
-    def u(self, s, a, abar):
-        return 1.0 - (s[..., 0] / 2).abs().clamp(max=1.0)
-"""
+DRIFT = (Path(__file__).resolve().parents[1] / "examples" / "drift_task.py").read_text()
 
 
 @pytest.mark.parametrize("how", ["entry_point", "env_var"])
@@ -462,10 +444,7 @@ def test_a_task_registered_outside_the_package_works_in_every_command(tmp_path, 
     `run`, `--resume`, `sweep` (fresh worker processes), `audit` and `plot`."""
     plugins = tmp_path / "site"
     plugins.mkdir()
-    body = DRIFT
-    if how == "env_var":
-        body += "\nfrom gp_rhc.envs import register_task\nregister_task('drift', Drift)\n"
-    (plugins / "drift_plugin.py").write_text(body)
+    (plugins / "drift_plugin.py").write_text(DRIFT)  # the extending page's example
     env = {**os.environ, "PYTHONPATH": str(plugins)}
     if how == "entry_point":
         info = plugins / "drift_plugin-0.1.dist-info"
@@ -476,7 +455,7 @@ def test_a_task_registered_outside_the_package_works_in_every_command(tmp_path, 
         env["GP_RHC_PLUGINS"] = "drift_plugin"
     cfg = tmp_path / "drift.toml"
     text = TINY.read_text().replace('task = "rkhs"', 'task = "drift"')
-    cfg.write_text(text.replace("[task_options]\nhorizon = 5\n", "[task_options]\nhorizon = 4\n"))
+    cfg.write_text(text.replace("horizon = 5\n", "horizon = 4\nb = 2.0\n"))
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(
         f'base = "{cfg}"\nout = "{tmp_path / "out"}"\nseeds = [0, 1]\nalgorithms = ["rhc_ucrl"]\n'

@@ -146,7 +146,7 @@ def test_primal_dual_multiplier_follows_the_observed_violation():
     expected = max(0.0, cfg.planner.dual_lr * (4.0 - float(traj.J_u)))
     assert algo.nu == pytest.approx(expected) and algo.nu > 0
     res = algo.plan(generator(0, 1))
-    assert res["line9_iters"] == cfg.planner.iters
+    assert res.diagnostics["line9_iters"] == cfg.planner.iters
 
 
 def test_progress_line_draws_the_bar():

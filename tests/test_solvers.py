@@ -142,11 +142,12 @@ def test_mismatched_policy_dimensions(setup):
 @pytest.mark.parametrize("b", [5.0, 29.0], ids=["constraint-slack", "constraint-violated"])
 def test_linear_objective_gradient_equals_direct_gradient(setup, b):
     """L = J_r - lam [b - J_u]_+ is declared J_r + w J_u; its chain-rule gradient is exact."""
-    from gp_rhc.solvers import LINEAR, _as_objectives, _program
+    from gp_rhc.solvers import LINEAR, _as_objectives, _evaluator, line9
 
     task, hm = setup
     pi, adv, etas = fresh(task, 8)
-    vals = _as_objectives(_program(hm, pi, adv, etas, LAM, b, False), LAM, b, False)()
+    program = line9(LAM, b)
+    vals = _as_objectives(_evaluator(hm, pi, adv, etas, program), program)()
     params = list(adv.parameters()) + list(pi.parameters())
     direct = torch.autograd.grad(vals["L"], params, retain_graph=True)
     w = vals[LINEAR]["L"]
@@ -164,14 +165,14 @@ def test_line9_restart_selection_is_max_min_over_all_adversaries(setup):
     every restart's adversary."""
     import itertools
 
-    from gp_rhc.solvers import SolveResult, select_restart, union_value
+    from gp_rhc.solvers import SolveResult, line9, select_restart, union_value
 
     task, hm = setup
     pis, advs, etas = zip(*(fresh(task, seed) for seed in range(6)), strict=True)
     g = torch.Generator().manual_seed(7)
     for pol in (*pis, *advs):
         pol.randomize(g, 2.0)
-    program = dict(lam=LAM, b=20.0, joint=False, objective="rectified", sense=1)
+    program = line9(LAM, 20.0)
     pool = [etas[0]]  # both restarts share one eta set: own values are matrix entries
     M = [[union_value(hm, pi, adv, pool, program) for adv in advs] for pi in pis]
     planted = None
@@ -187,11 +188,11 @@ def test_line9_restart_selection_is_max_min_over_all_adversaries(setup):
         (SolveResult(M[k][j], {}, 1, True, 0.0), (pis[k], advs[j], etas[0]))
         for k, j in ((a, ja), (b_, jb))
     ]
-    result, (pi, _, _) = select_restart(9, hm, runs, program, fresh_iters=0)
+    result, (pi, _, _) = select_restart(hm, runs, program, fresh_iters=0)
     assert pi is pis[b_]  # not A, whose own adversary was the weak one
     assert result.objective == pytest.approx(min(M[b_][ja], M[b_][jb]))
     # a fresh best response in the model can only lower the chosen value
-    fresh_result, _ = select_restart(9, hm, runs, program, fresh_iters=10)
+    fresh_result, _ = select_restart(hm, runs, program, fresh_iters=10)
     assert fresh_result.objective <= result.objective + 1e-9
 
 

@@ -1,14 +1,18 @@
 """Two-player tasks with known ground truth, made by name: ``make("pendulum", horizon=50)``.
 
-Tasks defined outside this package register themselves in two ways, both honoured by
-every command (``run``, ``sweep`` and its worker processes, ``plot``, ``audit``):
+Tasks, planners, models and algorithm variants defined outside this package register
+themselves in two ways, both honoured by every command (``run``, ``sweep`` and its worker
+processes, ``check``, ``plot``, ``audit``):
 
-- an installed package declares an entry point in the group ``gp_rhc.tasks``
-  (``[project.entry-points."gp_rhc.tasks"] drift = "my_pkg.tasks:Drift"``), or
+- an installed package declares an entry point in one of the groups of `PLUGIN_GROUPS`
+  (``[project.entry-points."gp_rhc.tasks"] drift = "my_pkg.tasks:Drift"``; likewise
+  ``gp_rhc.planners`` for a planner factory, ``gp_rhc.models`` for a model builder and
+  ``gp_rhc.algorithms`` for a `Variant`), or
 - a module named in the environment variable ``GP_RHC_PLUGINS`` (comma-separated module
-  names on ``sys.path``) calls `register_task` when it is imported.
+  names on ``sys.path``) calls the registry's ``register_*`` function when it is imported.
 
-Plugins are loaded the first time a name is not found among the built-in tasks.
+Plugins are loaded once per process, when the first config is read or a task name is
+not found among the built-in ones.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ TASKS: dict[str, type[Task]] = {
 }
 
 
-PLUGIN_GROUP = "gp_rhc.tasks"
+PLUGIN_GROUPS = ("gp_rhc.tasks", "gp_rhc.planners", "gp_rhc.models", "gp_rhc.algorithms")
 PLUGIN_VARIABLE = "GP_RHC_PLUGINS"
 _plugins_loaded = False
 
@@ -62,8 +66,8 @@ def register_task(name: str, cls: type[Task]) -> type[Task]:
 
 
 def load_plugins() -> None:
-    """Import the tasks declared by entry points (group ``gp_rhc.tasks``) and by the
-    modules named in ``GP_RHC_PLUGINS``; runs once per process."""
+    """Register what the entry points of `PLUGIN_GROUPS` declare and import the modules
+    named in ``GP_RHC_PLUGINS``; runs once per process."""
     global _plugins_loaded
     if _plugins_loaded:
         return
@@ -72,8 +76,26 @@ def load_plugins() -> None:
     import os
     from importlib.metadata import entry_points
 
-    for ep in entry_points(group=PLUGIN_GROUP):
-        register_task(ep.name, ep.load())
+    from gp_rhc.algorithms.variants import Variant, register_variant
+    from gp_rhc.models.base import register_model
+    from gp_rhc.planners import register_planner
+
+    def variant(name: str, obj) -> None:
+        if not isinstance(obj, Variant):
+            raise TypeError(f"entry point gp_rhc.algorithms:{name} is not a Variant: {obj!r}")
+        if obj.name != name:
+            raise ValueError(f"entry point gp_rhc.algorithms:{name} names {obj.name!r}")
+        register_variant(obj)
+
+    register = {
+        "gp_rhc.tasks": register_task,
+        "gp_rhc.planners": register_planner,
+        "gp_rhc.models": register_model,
+        "gp_rhc.algorithms": variant,
+    }
+    for group in PLUGIN_GROUPS:
+        for ep in entry_points(group=group):
+            register[group](ep.name, ep.load())
     for module in filter(None, os.environ.get(PLUGIN_VARIABLE, "").split(",")):
         try:
             importlib.import_module(module.strip())
@@ -110,6 +132,7 @@ def make(name: str, **overrides) -> Task:
 
 
 __all__ = [
+    "PLUGIN_GROUPS",
     "TASKS",
     "CartPoleTask",
     "LaneMergeTask",

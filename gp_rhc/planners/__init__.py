@@ -7,11 +7,12 @@ import inspect
 from collections.abc import Callable
 
 from gp_rhc.planners.base import Planner, PlanningProblem, PlanResult
+from gp_rhc.planners.exact import ExactPlanner
 from gp_rhc.planners.gradient import GradientPlayPlanner
 
 PlannerFactory = Callable[..., Planner]  # (task, planner config, generator, **options)
 
-PLANNERS: dict[str, PlannerFactory] = {"gradient": GradientPlayPlanner}
+PLANNERS: dict[str, PlannerFactory] = {"gradient": GradientPlayPlanner, "exact": ExactPlanner}
 
 
 def register_planner(kind: str, factory: PlannerFactory) -> PlannerFactory:
@@ -47,6 +48,7 @@ def make_planner(task, config, generator) -> Planner:
 
 __all__ = [
     "PLANNERS",
+    "ExactPlanner",
     "GradientPlayPlanner",
     "PlanResult",
     "Planner",

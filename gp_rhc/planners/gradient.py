@@ -6,12 +6,15 @@ warm-starts them, like the played pair, from the previous episode's solution.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
 from gp_rhc.solvers import line9, line10, solve
+from gp_rhc.validation import require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
 
@@ -25,12 +28,31 @@ class GradientPlayPlanner:
             ``iters``, ``lr``, ``particles``, ``restarts``, ``eta_mode``.
         generator: draws the etas' small random initial parameters (all-zero policies
             sit on a saddle of symmetric tasks, where every gradient vanishes).
+        exact_every: > 0: every that many solves, measure line 9's solve error against
+            the exact planner on the same model (``line9_solve_error``; 1-D tasks and
+            affine policies only). 0: never.
+        exact_options: the exact planner's options for that measurement.
     """
 
     diagnostic_columns = ("line9_iters", "line9_L", "line10_iters", "line10_L")
 
-    def __init__(self, task, config, generator: torch.Generator) -> None:
+    def __init__(
+        self,
+        task,
+        config,
+        generator: torch.Generator,
+        exact_every: int = 0,
+        exact_options: dict | None = None,
+    ) -> None:
         self.task, self.config = task, config
+        self.exact_every = require_int("planner.options.exact_every", exact_every, minimum=0)
+        self.exact = None
+        self.plans = 0
+        if self.exact_every:  # the solve error against the exact planner, every k-th solve
+            from gp_rhc.planners.exact import ExactPlanner
+
+            self.exact = ExactPlanner(task, config, None, **(exact_options or {}))
+            self.diagnostic_columns = (*self.diagnostic_columns, "line9_solve_error")
         names = ["eta"] if config.eta_mode == "joint" else ["eta_r", "eta_u"]
         self.etas = {line: {k: eta_policy(task) for k in names} for line in ("line9", "line10")}
         for line in ("line9", "line10"):
@@ -56,14 +78,23 @@ class GradientPlayPlanner:
         r9 = solve(program9, hm, policy, opponent, self.etas["line9"], **budget)
         program10 = line10(w, b, v.objective, c.eta_mode)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
-        return PlanResult(
-            policy,
-            adversary,
-            self.etas,
-            {
-                "line9_iters": r9.iterations,
-                "line9_L": r9.objective,
-                "line10_iters": r10.iterations,
-                "line10_L": r10.objective,
-            },
-        )
+        diagnostics = {
+            "line9_iters": r9.iterations,
+            "line9_L": r9.objective,
+            "line10_iters": r10.iterations,
+            "line10_L": r10.objective,
+        }
+        self.plans += 1
+        if self.exact is not None:
+            diagnostics["line9_solve_error"] = math.nan
+            if self.plans % self.exact_every == 0:
+                diagnostics["line9_solve_error"] = self.solve_error(problem, policy)
+        return PlanResult(policy, adversary, self.etas, diagnostics)
+
+    def solve_error(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
+        """Line 9's solve error on this model: the exact planner's max-min value over its
+        class minus its score of the policy gradient play chose (min over the class's
+        adversaries of L^(o), by the same DP). Positive: the class holds a better agent;
+        negative: gradient play found one between the grid's points."""
+        best = self.exact.solve(self.exact.fine, problem)["line9_L"]
+        return best - self.exact.line9_score(problem, policy)
