@@ -4,6 +4,7 @@ on the page, and each runs (and, with an exact GP, audits) as a plugin."""
 from __future__ import annotations
 
 import importlib
+import sys
 from pathlib import Path
 
 import pytest
@@ -36,8 +37,9 @@ def plugin(monkeypatch):
         for registry, names in zip(registries, EXAMPLE_NAMES, strict=True):
             for key in names:
                 registry.pop(key, None)
-        module = importlib.import_module(name)
-        return importlib.reload(module)
+        if name in sys.modules:  # imported by an earlier test: register afresh
+            return importlib.reload(sys.modules[name])
+        return importlib.import_module(name)
 
     yield load
     for registry, old in zip(registries, saved, strict=True):
