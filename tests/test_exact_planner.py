@@ -5,6 +5,7 @@ predictions (no grid), and its line 9 / line 10 choices are the class's max-min 
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import pytest
@@ -86,8 +87,9 @@ def test_dp_values_equal_enumeration_of_eta_sequences():
     ]
     for agent, adversary in pairs:
         for sense in (1, -1):
+            tables = grid.posterior(model)
             J_r, J_u, _ = planner.values(
-                grid, problem(task, model), agent[None], adversary[None], sense
+                grid, problem(task, model), tables, agent[None], adversary[None], sense
             )
             ref_r, ref_u = brute_force(task, model, agent, adversary, sense)
             assert float(J_r) == pytest.approx(ref_r, abs=2e-3)
@@ -134,8 +136,9 @@ def test_the_dp_is_optimistic_over_the_affine_eta_class():
     options = {"points": 3, "state_points": 201, "action_points": 41, "quadrature": 5}
     planner = make_planner(task, cfg.planner.__class__(kind="exact", options=options), None)
     agent, adversary = torch.tensor([0.5, 1.0]), torch.tensor([-1.0, 0.0])
+    tables = planner.fine.posterior(model)
     J_r, J_u, _ = planner.values(
-        planner.fine, problem(task, model), agent[None], adversary[None], 1
+        planner.fine, problem(task, model), tables, agent[None], adversary[None], 1
     )
     pi, pibar = agent_policy(task), adversary_policy(task)
     pi.set_vector(agent)
@@ -185,3 +188,24 @@ def test_gradient_plays_solve_error_is_measured_by_the_exact_dp(tmp_path):
     pi, pibar = agent_policy(task), adversary_policy(task)
     result = planner.plan(problem(task, model), pi, pibar)
     assert planner.line9_score(problem(task, model), pi) == result.diagnostics["line9_L"]
+
+
+@pytest.mark.parametrize("sense", [1, -1])
+def test_range_best_equals_the_best_over_each_range(sense):
+    from gp_rhc.planners.exact import RangeBest
+
+    g = torch.Generator().manual_seed(0)
+    K, S, M = 5, 37, 40
+    W = torch.randn(K, S, generator=g, dtype=torch.float64)
+    first = torch.randint(-3, S + 3, (K, M), generator=g)
+    last = first + torch.randint(-2, 20, (K, M), generator=g)
+    got = RangeBest(K, S, first, last, sense)(W)
+    for k in range(K):
+        for m in range(M):
+            a, b = max(int(first[k, m]), 0), min(int(last[k, m]), S - 1)
+            if first[k, m] > last[k, m]:
+                assert got[k, m] == (-math.inf if sense > 0 else math.inf)
+            else:  # beyond the ends: the end node (the values are constant there)
+                a, b = min(a, S - 1), max(b, 0)
+                part = W[k, a : b + 1]
+                assert got[k, m] == (part.max() if sense > 0 else part.min())

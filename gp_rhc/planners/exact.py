@@ -80,6 +80,44 @@ class Interpolation:
         return low + (high - low) * self.frac
 
 
+class RangeBest:
+    """The max (or min) of each row's values over a range of grid nodes, for fixed ranges
+    and many value rows: a sparse table (level k holds the best of 2^k consecutive
+    nodes), so each query is two lookups.
+
+    Args:
+        K: rows.
+        S: grid nodes per row.
+        first: the first node of each range [K, M] (a range with first > last is empty).
+        last: the last node of each range [K, M].
+        sense: +1 for the max, -1 for the min.
+    """
+
+    def __init__(self, K: int, S: int, first: torch.Tensor, last: torch.Tensor, sense: int):
+        self.sense, self.S = sense, S
+        self.empty = first > last
+        first, last = first.clamp(0, S - 1), last.clamp(0, S - 1)
+        length = (last - first + 1).clamp_min(1)
+        self.level = torch.floor(torch.log2(length.to(torch.float64))).long()
+        rows = torch.arange(K).reshape(K, *([1] * (first.dim() - 1))) * S
+        self.a = rows + first
+        self.b = rows + last - (1 << self.level) + 1
+        self.fill = -math.inf if sense > 0 else math.inf
+
+    def __call__(self, W: torch.Tensor) -> torch.Tensor:
+        """The best of W [K, S] over each range, [K, M] (``fill`` where a range is empty)."""
+        best = torch.maximum if self.sense > 0 else torch.minimum
+        levels = [W]
+        while (1 << len(levels)) <= self.S:
+            prev, span = levels[-1], 1 << (len(levels) - 1)
+            nxt = prev.clone()
+            nxt[:, : self.S - span] = best(prev[:, : self.S - span], prev[:, span:])
+            levels.append(nxt)
+        table = torch.stack(levels).reshape(len(levels), -1)  # [levels, K * S]
+        out = best(table[self.level, self.a], table[self.level, self.b])
+        return out.masked_fill(self.empty, self.fill)
+
+
 class Resolution:
     """One discretisation: the state grid, the action grid, the Gauss-Hermite nodes and
     weights of N(0, 1)."""
@@ -141,9 +179,10 @@ class ExactPlanner:
         generator: unused (the solve draws nothing); part of the factory signature.
         points: grid values per policy parameter (odd, so that 0, the box's centre, is in).
         span: the parameter grid's range [-span, span].
-        state_points: states of the value grid.
+        state_points: states of the value grid (odd: the certificate's grid is every
+            other one).
         state_margin: how far the value grid reaches beyond the task's state box.
-        action_points: values per action of the posterior's grid.
+        action_points: values per action of the posterior's grid (odd).
         quadrature: Gauss-Hermite nodes for the noise.
         certify: also solve at half the resolution and report the change.
     """
@@ -183,6 +222,9 @@ class ExactPlanner:
         ):
             if require_int(f"planner.options.{name}", value) < low:
                 raise ValueError(f"{where}: `{name}` must be at least {low}, got {value}")
+        for name, value in (("state_points", state_points), ("action_points", action_points)):
+            if value % 2 == 0:  # the half-resolution grid is then every other node
+                raise ValueError(f"{where}: `{name}` must be odd, got {value}")
         self.task = task
         self.span = require_float("planner.options.span", span, low=0.0, low_open=True)
         margin = require_float("planner.options.state_margin", state_margin, low=0.0)
@@ -190,7 +232,7 @@ class ExactPlanner:
         self.agents = parameter_grid(self.templates["agent"], points, span)
         self.adversaries = parameter_grid(self.templates["adversary"], points, span)
         self.fine = Resolution(task, state_points, action_points, quadrature, margin)
-        coarse = (state_points // 2 + 1, action_points // 2 + 1)
+        coarse = (state_points // 2 + 1, action_points // 2 + 1)  # every other node
         self.coarse = (
             Resolution(task, *coarse, max(1, quadrature // 2 + 1), margin) if certify else None
         )
@@ -208,14 +250,14 @@ class ExactPlanner:
         with torch.no_grad():
             return self.templates[who].evaluate(thetas, states)[..., 0]
 
-    def values(self, grid: Resolution, problem: PlanningProblem, agents, adversaries, sense):
+    def values(self, grid: Resolution, problem, tables, agents, adversaries, sense):
         """(J_r, J_u, grid exit) of each pair (agents[k], adversaries[k]) [K, P], each [K].
 
         J_g is the DP's max over eta (``sense`` +1, J^(o)) or min (-1, J^(p)); with a
         variant that does not hallucinate, eta = 0 (the mean model). Pairs are solved in
-        chunks of ``CHUNK``.
+        chunks of ``CHUNK``. ``tables``: mu and sigma on the grid
+        ([`Resolution.posterior`][gp_rhc.planners.exact.Resolution.posterior]).
         """
-        tables = grid.posterior(problem.model)
         parts = [
             self._values(
                 grid, problem, tables, agents[k : k + CHUNK], adversaries[k : k + CHUNK], sense
@@ -236,21 +278,20 @@ class ExactPlanner:
         K, S = pi.shape
         at_lo = Interpolation(K, S, grid.x0, grid.dx, lo)
         at_hi = Interpolation(K, S, grid.x0, grid.dx, hi)
-        inside = (lo[..., None] <= x) & (x <= hi[..., None])  # [K, S, S]: nodes in [lo, hi]
+        first = torch.ceil((lo - grid.x0) / grid.dx - 1e-12).long()  # nodes inside [lo, hi]
+        last = torch.floor((hi - grid.x0) / grid.dx + 1e-12).long()
+        inside = RangeBest(K, S, first, last, sense)
         u = ((x[:, None] + task.noise_std * grid.xi - grid.x0) / grid.dx).clamp(0.0, S - 1.0)
         i = u.floor().clamp(max=S - 2).long()  # [S, Q]: the noise's nodes, the same for all
         f = u - i
-        pick = torch.amax if sense > 0 else torch.amin
-        fill = -math.inf if sense > 0 else math.inf
+        pick = torch.maximum if sense > 0 else torch.minimum
         out = {}
         for name, reward in g.items():
             V = torch.zeros_like(reward)
             for _ in range(task.horizon):
                 # W(y) = E_w V(y + R w), on the nodes (Gauss-Hermite), piecewise linear
                 W = (V[:, i] * (1 - f) + V[:, i + 1] * f) @ grid.w  # [K, S]
-                ends = pick(torch.stack([at_lo(W), at_hi(W)]), 0)
-                nodes = pick(W[:, None, :].masked_fill(~inside, fill), -1)
-                V = reward + pick(torch.stack([ends, nodes]), 0)
+                V = reward + pick(pick(at_lo(W), at_hi(W)), inside(W))
             out[name] = self.start_value(V, grid)
         exit_share = ((lo < grid.x[0]) | (hi > grid.x[-1])).to(torch.float64).mean(-1)
         return out["r"], out["u"], exit_share
@@ -269,7 +310,7 @@ class ExactPlanner:
         combine = rectified if problem.variant.objective == "rectified" else lagrangian
         return lambda J_r, J_u: combine(J_r, J_u, problem.weight, problem.b)
 
-    def line9_values(self, grid: Resolution, problem: PlanningProblem, agents: torch.Tensor):
+    def line9_values(self, grid: Resolution, problem, tables, agents: torch.Tensor):
         """For each agent [P, 2]: its worst line-9 value over the class's adversaries (the
         box's centre alone for a variant that plans against none), min_pibar L^(o), and
         that adversary's index and the worst grid exit, each [P]."""
@@ -278,7 +319,7 @@ class ExactPlanner:
         advs = self.adversaries if v.line9_adversary else torch.zeros_like(self.adversaries[:1])
         P, Q = len(agents), len(advs)
         J_r, J_u, exits = self.values(
-            grid, problem, agents.repeat_interleave(Q, 0), advs.repeat(P, 1), sense
+            grid, problem, tables, agents.repeat_interleave(Q, 0), advs.repeat(P, 1), sense
         )
         worst, j = self.objective(problem)(J_r, J_u).reshape(P, Q).min(1)
         return worst, j, exits.reshape(P, Q).amax(1)
@@ -286,16 +327,19 @@ class ExactPlanner:
     def line9_score(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
         """min_pibar L^(o)(pi, pibar) over the class at the fine resolution for any affine
         ``policy`` (in the class or not): what line 9 scores it."""
-        worst, _, _ = self.line9_values(self.fine, problem, policy.vector().detach()[None])
+        tables = self.fine.posterior(problem.model)
+        worst, _, _ = self.line9_values(self.fine, problem, tables, policy.vector().detach()[None])
         return float(worst[0])
 
-    def solve(self, grid: Resolution, problem: PlanningProblem) -> dict:
-        """Both lines at one resolution: the chosen parameters, values and grid exit."""
-        worst, _, exit9 = self.line9_values(grid, problem, self.agents)
+    def solve(self, grid: Resolution, problem: PlanningProblem, tables=None) -> dict:
+        """Both lines at one resolution: the chosen parameters, values and grid exit
+        (``tables``: the posterior on the grid, computed here if None)."""
+        tables = grid.posterior(problem.model) if tables is None else tables
+        worst, _, exit9 = self.line9_values(grid, problem, tables, self.agents)
         i = int(worst.argmax())
         pi = self.agents[i]
         J_r, J_u, exit10 = self.values(
-            grid, problem, pi.expand(len(self.adversaries), -1), self.adversaries, -1
+            grid, problem, tables, pi.expand(len(self.adversaries), -1), self.adversaries, -1
         )
         L10 = self.objective(problem)(J_r, J_u)
         j = int(L10.argmin())
@@ -309,10 +353,11 @@ class ExactPlanner:
 
     def plan(self, problem: PlanningProblem, policy: BoxPolicy, adversary: BoxPolicy):
         """Line 9 then line 10 over the class, with the certificate (module docstring)."""
-        best = self.solve(self.fine, problem)
+        tables = self.fine.posterior(problem.model)
+        best = self.solve(self.fine, problem, tables)
         gap = math.nan
-        if self.coarse is not None:
-            rough = self.solve(self.coarse, problem)
+        if self.coarse is not None:  # every other node of the fine grid: its posterior too
+            rough = self.solve(self.coarse, problem, tuple(t[::2, ::2, ::2] for t in tables))
             gap = max(
                 abs(best["line9_L"] - rough["line9_L"]), abs(best["line10_L"] - rough["line10_L"])
             )
