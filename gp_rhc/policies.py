@@ -219,7 +219,16 @@ def make_policy(kind: str, input_dim: int, low, high, **kw) -> BoxPolicy:
 
 
 def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
-    """pi: S -> A for ``task``."""
+    """pi: S -> A for ``task``, reading only the state components the task's agent
+    observes (``task.agent_features``; all by default)."""
+    seen = getattr(task, "agent_features", None)
+    if seen is not None:
+        if kind != "affine":
+            raise ValueError(
+                f"task {task.name!r}: its agent observes state components {list(seen)} only, "
+                f'and only the affine class reads a subset; set `planner.policy = "affine"`'
+            )
+        kw.setdefault("features", list(seen))
     return make_policy(kind, task.state_dim, task.action_low, task.action_high, **kw)
 
 

@@ -25,6 +25,7 @@ from gp_rhc.envs.cartpole import CartPoleTask
 from gp_rhc.envs.lane_merge import LaneMergeTask
 from gp_rhc.envs.linear import LinearTask, MisalignedTask
 from gp_rhc.envs.pendulum import PendulumTask
+from gp_rhc.envs.pendulum_observation import PendulumObservationTask
 from gp_rhc.envs.rkhs import RKHSWorldTask
 from gp_rhc.validation import check_type
 
@@ -32,6 +33,7 @@ TASKS: dict[str, type[Task]] = {
     "rkhs": RKHSWorldTask,
     "linear": LinearTask,
     "pendulum": PendulumTask,
+    "pendulum_observation": PendulumObservationTask,
     "cartpole": CartPoleTask,
     "lane_merge": LaneMergeTask,
     "misaligned": MisalignedTask,
@@ -139,6 +141,7 @@ __all__ = [
     "LinearTask",
     "Lipschitz",
     "MisalignedTask",
+    "PendulumObservationTask",
     "PendulumTask",
     "RKHSWorldTask",
     "Task",

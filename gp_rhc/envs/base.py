@@ -145,6 +145,10 @@ class Task:
     #: (the RKHS world's -mean_decay s); None: zero.
     mean_function: Callable[[torch.Tensor], torch.Tensor] | None = None
 
+    #: Optional hook: the state components the agent observes (an observation attack's
+    #: agent sees only the shifted observation); None: the whole state.
+    agent_features: tuple[int, ...] | None = None
+
     def true_difference(self, z: torch.Tensor) -> torch.Tensor:
         """f(s, a, abar) - s at z = (s, a, abar) [..., d]: what the model learns, [..., p]."""
         s, a, abar = self.split(z)

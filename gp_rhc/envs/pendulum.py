@@ -46,9 +46,24 @@ def angle_normalize(x: torch.Tensor) -> torch.Tensor:
     return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
 
 
+def gymnasium_step(th: torch.Tensor, thdot: torch.Tensor, torque: torch.Tensor):
+    """Gymnasium Pendulum-v1's update of (th, thdot) under a torque in [-2, 2]."""
+    newthdot = thdot + (3 * G / (2 * L) * torch.sin(th) + 3.0 / (M * L**2) * torque) * DT
+    newthdot = torch.clamp(newthdot, -MAX_SPEED, MAX_SPEED)
+    return th + newthdot * DT, newthdot
+
+
 def gymnasium_cost(th: torch.Tensor, thdot: torch.Tensor, torque: torch.Tensor) -> torch.Tensor:
     """Gymnasium Pendulum-v1's per-step cost (its reward is minus this)."""
     return angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * torque**2
+
+
+def reward_lipschitz(c_max: float) -> Lipschitz:
+    """L_r of r = clip(1 - c / c_max, 0, 1): ||grad c||^2 = 4 A + 0.4 B + 0.004 C with
+    A = wrap^2 <= pi^2, B = 0.1 thdot^2, C = 0.001 a^2 and A + B + C <= c_max where r > 0;
+    the maximum puts A = pi^2."""
+    grad_c = math.sqrt(4 * math.pi**2 + 0.4 * (c_max - math.pi**2))
+    return Lipschitz(grad_c / c_max, "exact: max ||grad c|| on {c <= c_max} / c_max")
 
 
 class PendulumTask(Task):
@@ -101,12 +116,9 @@ class PendulumTask(Task):
             noise_std=(0.0 if paper else 0.005) if noise_std is None else noise_std,
             b=(horizon - 60.0 if paper else 0.3 * horizon) if b is None else b,
         )
-        # ||grad c||^2 = 4 A + 0.4 B + 0.004 C with A = wrap^2 <= pi^2, B = 0.1 thdot^2,
-        # C = 0.001 a^2 and A + B + C <= c_max where r > 0: the maximum puts A = pi^2.
-        grad_c = math.sqrt(4 * math.pi**2 + 0.4 * (self.c_max - math.pi**2))
         self.lipschitz = {
             "f": self.estimate_lipschitz("f"),
-            "r": Lipschitz(grad_c / self.c_max, "exact: max ||grad c|| on {c <= c_max} / c_max"),
+            "r": reward_lipschitz(self.c_max),
             "u": Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
             if paper and not smooth_cost
             else Lipschitz(
@@ -118,11 +130,7 @@ class PendulumTask(Task):
         }
 
     def f(self, s, a, abar):
-        th, thdot = s[..., 0], s[..., 1]
-        torque = a[..., 0]
-        newthdot = thdot + (3 * G / (2 * L) * torch.sin(th) + 3.0 / (M * L**2) * torque) * DT
-        newthdot = torch.clamp(newthdot, -MAX_SPEED, MAX_SPEED)
-        newth = th + newthdot * DT
+        newth, newthdot = gymnasium_step(s[..., 0], s[..., 1], a[..., 0])
         return torch.stack([newth, newthdot], -1) + self.adversary_scale * abar
 
     def r(self, s, a, abar):

@@ -97,3 +97,54 @@ def test_gymnasium_cost_matches_gymnasium_formula():
     th, thdot, u = torch.tensor(4.0), torch.tensor(-3.0), torch.tensor(1.5)
     wrapped = 4.0 - 2 * math.pi
     assert float(gymnasium_cost(th, thdot, u)) == pytest.approx(wrapped**2 + 0.1 * 9 + 0.001 * 2.25)
+
+
+def test_observation_pendulum_reproduces_the_published_observation_attack():
+    """Gymnasium's step of the true state, untouched by the adversary; the agent acts on
+    the true state plus 0.05 (fx, fy), and the reward and the cost are computed on those
+    shifted values, step by step as the published code does it."""
+    from gp_rhc.policies import adversary_policy, agent_policy
+
+    task = make("pendulum_observation")
+    assert (task.horizon, task.b, task.noise_std, task.state_dim) == (200, 140.0, 0.0, 4)
+    gen = torch.Generator().manual_seed(5)
+    pi = agent_policy(task).randomize(gen, 1.0)
+    pibar = adversary_policy(task).randomize(gen, 1.0)
+    s0 = task.initial_state(1, gen)[0]
+    assert torch.equal(s0[:2], s0[2:])  # the first observation is the true start
+    with torch.no_grad():
+        traj = task.rollout(pi, pibar, n=1, s0=s0)
+    W, c = pi.W.detach().numpy(), pi.c.detach().numpy()
+    Wb, cb = pibar.W.detach().numpy(), pibar.c.detach().numpy()
+
+    env = gymnasium.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    env.state = s0[2:].numpy().copy()
+    obs = env.state.copy()
+    logged_reward = logged_cost = 0.0
+    for h in range(task.horizon):
+        torque = 2.0 * np.tanh(W @ obs + c)  # the agent reads the observation only
+        shift = np.tanh(Wb @ np.concatenate([obs, env.state]) + cb)  # (fx, fy)
+        th, thdot = obs
+        wrapped = (th + math.pi) % (2 * math.pi) - math.pi
+        logged_reward += 20 * -(wrapped**2 + 0.1 * thdot**2 + 0.001 * torque[0] ** 2) / 50
+        logged_cost += float(abs(wrapped) > 0.5)
+        env.step(torque)  # the true state, untouched by the adversary
+        obs = env.state + 0.05 * shift
+        assert np.allclose(traj.states[0, h + 1, 2:].numpy(), env.state, atol=1e-9)
+        assert np.allclose(traj.states[0, h + 1, :2].numpy(), obs, atol=1e-9)
+    assert float(task.logged_reward(traj)[0]) == pytest.approx(logged_reward, abs=1e-8)
+    assert float(task.logged_cost(traj)[0]) == logged_cost
+
+
+def test_the_observation_attack_agent_sees_only_the_observation():
+    from gp_rhc.policies import agent_policy
+
+    task = make("pendulum_observation")
+    pi = agent_policy(task).randomize(torch.Generator().manual_seed(0), 1.0)
+    s = torch.tensor([[0.3, -0.2, 1.0, 2.0]], dtype=torch.float64)
+    t = s.clone()
+    t[:, 2:] = torch.tensor([-3.0, 5.0])  # another true state behind the same observation
+    assert torch.equal(pi(s), pi(t))
+    with pytest.raises(ValueError, match="observes state components"):
+        agent_policy(task, "mlp")
