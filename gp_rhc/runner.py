@@ -47,7 +47,8 @@ from gp_rhc.integrity import (
     load_artifact,
 )
 from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
-from gp_rhc.oracles import oracle_pi_star
+from gp_rhc.oracles import oracle_pi_star, score_candidates
+from gp_rhc.planners import make_planner
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, write_record
 from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, generator
@@ -78,23 +79,45 @@ def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> d
 
 def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     """Solve pi* for the run config ``cfg`` (no caching): the fields of
-    [`oracle_record`][gp_rhc.runner.oracle_record], and ``max_robust_utility`` (the largest robust
-    utility of any
-    candidate: the margin by which b is feasible at all)."""
+    [`oracle_record`][gp_rhc.runner.oracle_record], and ``max_robust_utility`` (the largest
+    robust utility of any candidate: the margin by which b is feasible at all).
+
+    pi* lives in the class the planner searches: the agent's policy class, or, for a
+    planner that declares a finite ``policy_class`` (parameter vectors [N, P], the exact
+    planner's grid), the best of those N agents by the ledger's protocol (theory/README.md
+    choice 24: regret is against the best policy of the algorithm's class)."""
     gen = generator(cfg.seed, ORACLE_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
-    o = oracle_pi_star(
-        task,
-        agent_policy(task, cfg.planner.policy),
-        adversary_policy(task),
-        b,
-        noise,
-        iters=cfg.ledger.oracle_iters,
-        restarts=cfg.ledger.oracle_restarts,
-        br_restarts=cfg.ledger.br_restarts,
-        generator=gen,
-        grid_points=cfg.ledger.grid_points,
-    )
+    policy = agent_policy(task, cfg.planner.policy)
+    finite = getattr(make_planner(task, cfg.planner, torch.Generator()), "policy_class", None)
+    if finite is not None:  # a planner over a finite class: pi* is the best of that class
+        members = [copy.deepcopy(policy) for _ in range(len(finite))]
+        for member, theta in zip(members, finite, strict=True):
+            member.set_vector(theta)
+        o = score_candidates(
+            task,
+            members,
+            adversary_policy(task),
+            b,
+            noise,
+            ["planner's class"] * len(members),
+            cfg.ledger.br_restarts,
+            gen,
+            grid_points=cfg.ledger.grid_points,
+        )
+    else:
+        o = oracle_pi_star(
+            task,
+            policy,
+            adversary_policy(task),
+            b,
+            noise,
+            iters=cfg.ledger.oracle_iters,
+            restarts=cfg.ledger.oracle_restarts,
+            br_restarts=cfg.ledger.br_restarts,
+            generator=gen,
+            grid_points=cfg.ledger.grid_points,
+        )
     return {
         "robust_reward": float(o.robust_reward.value),
         "robust_utility": float(o.robust_utility.value),

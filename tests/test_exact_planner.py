@@ -165,10 +165,16 @@ def test_a_run_with_the_exact_planner_records_its_certificate(tmp_path):
 
     options = {"points": 3, "state_points": 21, "action_points": 5}
     cfg = load_config(TINY, planner={"kind": "exact", "options": options}, episodes=2)
-    run(cfg, tmp_path / "run")
+    summary = run(cfg, tmp_path / "run")
     rows = Ledger.read(tmp_path / "run" / "episodes.csv")
     for column in ("line9_L", "line10_L", "resolution_gap", "grid_exit"):
         assert all(r[column] not in ("", "nan") for r in rows), column
+    # regret is against the best agent of the planner's own (finite) class
+    assert summary["oracle_source"] == "planner's class"
+    oracle = torch.load(tmp_path / "run" / "oracle.pt", weights_only=False)["policy"]
+    theta = torch.cat([oracle["W"].reshape(-1), oracle["c"]])
+    planner = make_planner(make("rkhs", horizon=5), cfg.planner, None)
+    assert any(torch.equal(theta, row) for row in planner.policy_class)
 
 
 def test_gradient_plays_solve_error_is_measured_by_the_exact_dp(tmp_path):

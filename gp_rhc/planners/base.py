@@ -71,6 +71,10 @@ class Planner(Protocol):
     Attributes:
         diagnostic_columns: the keys its ``PlanResult.diagnostics`` hold (the ledger's
             extra columns, declared up front; a key not declared is added when it appears).
+
+    A planner that searches a finite class of agents may also declare ``policy_class``
+    (their parameter vectors [N, P]): the oracle pi* is then the best of that class, so
+    regret is measured in the class the algorithm optimises over.
     """
 
     diagnostic_columns: tuple[str, ...]

@@ -230,6 +230,7 @@ class ExactPlanner:
         margin = require_float("planner.options.state_margin", state_margin, low=0.0)
         self.templates = {"agent": agent_policy(task), "adversary": adversary_policy(task)}
         self.agents = parameter_grid(self.templates["agent"], points, span)
+        self.policy_class = self.agents  # the finite class; the oracle's too (runner)
         self.adversaries = parameter_grid(self.templates["adversary"], points, span)
         self.fine = Resolution(task, state_points, action_points, quadrature, margin)
         coarse = (state_points // 2 + 1, action_points // 2 + 1)  # every other node
