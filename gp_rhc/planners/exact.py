@@ -177,7 +177,7 @@ class ExactPlanner:
         task: a task with one state, one action and one adversary dimension.
         config: the ``[planner]`` section; ``policy`` must be ``"affine"``.
         generator: unused (the solve draws nothing); part of the factory signature.
-        points: grid values per policy parameter (odd, so that 0, the box's centre, is in).
+        points: grid values per policy parameter (an odd number puts 0, the box's centre, in).
         span: the parameter grid's range [-span, span].
         state_points: states of the value grid (odd: the certificate's grid is every
             other one).
