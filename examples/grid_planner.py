@@ -11,7 +11,7 @@ import torch
 
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners import PlanResult, register_planner
-from gp_rhc.solvers import lagrangian, rectified
+from gp_rhc.solvers import OBJECTIVE_FUNCTIONS
 
 
 class GridMeanPlanner:
@@ -29,7 +29,7 @@ class GridMeanPlanner:
         noise = CommonNoise.draw(task, self.particles, problem.generator)
         mean = HallucinatedModel(task, problem.model, 0.0, noise, mean_only=True)
         no_eta = lambda z: torch.zeros(*z.shape[:-1], task.state_dim, dtype=z.dtype)  # noqa: E731
-        combine = rectified if problem.variant.objective == "rectified" else lagrangian
+        combine = OBJECTIVE_FUNCTIONS[problem.variant.objective]
         grid = lambda pol: [  # noqa: E731
             torch.tensor(v) for v in itertools.product(self.values, repeat=pol.vector().numel())
         ]

@@ -381,13 +381,14 @@ def run_constants(task, cfg, records: list[EpisodeRecord], opts: AuditOptions, g
     }
 
 
-def auditable(cfg) -> bool:
-    """Whether a run config's model is an exact GP (what the lemmas' sigma is)."""
+def auditable(cfg, task=None) -> bool:
+    """Whether a run config's model is an exact GP (what the lemmas' sigma is); ``task``:
+    the config's task, built here if None."""
     from gp_rhc.envs import make
     from gp_rhc.models.base import build_model
     from gp_rhc.models.exact import ExactGPModel
 
-    task = make(cfg.task, **cfg.task_options)
+    task = make(cfg.task, **cfg.task_options) if task is None else task
     return isinstance(build_model(task, cfg.model, cfg.seed), ExactGPModel)
 
 
@@ -470,7 +471,7 @@ def audit_run(
     cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
-    if not auditable(cfg):  # the sparse GP's variance is not the exact posterior's
+    if not auditable(cfg, task):  # the sparse GP's variance is not the exact posterior's
         raise ValueError(
             f"the lemma audits need an exact GP; model.kind = {cfg.model.kind!r} is not one"
         )

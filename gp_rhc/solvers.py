@@ -143,7 +143,9 @@ def lagrangian(J_r: torch.Tensor, J_u: torch.Tensor, nu: float, b: float) -> tor
     return J_r + nu * (J_u - b)
 
 
-OBJECTIVES = ("rectified", "lagrangian")
+OBJECTIVE_FUNCTIONS = {"rectified": rectified, "lagrangian": lagrangian}
+OBJECTIVES = tuple(OBJECTIVE_FUNCTIONS)
+ETA_SENSES = ("optimistic", "pessimistic")  # +1 and -1: the etas ascend or descend
 
 
 def check_program(task, lam: float, b: float, beta: float | None = None) -> None:
@@ -221,12 +223,12 @@ class Program:
 
     def combine(self, J_r: torch.Tensor, J_u: torch.Tensor) -> torch.Tensor:
         """L from J_r and J_u (rectified or Lagrangian)."""
-        fn = rectified if self.objective == "rectified" else lagrangian
-        return fn(J_r, J_u, self.lam, self.b)
+        return OBJECTIVE_FUNCTIONS[self.objective](J_r, J_u, self.lam, self.b)
 
 
-def _sense(eta_sense: str) -> int:
-    if eta_sense not in ("optimistic", "pessimistic"):
+def eta_sign(eta_sense: str) -> int:
+    """+1 for ``"optimistic"`` etas (they ascend: J^(o)), -1 for ``"pessimistic"`` (J^(p))."""
+    if eta_sense not in ETA_SENSES:
         raise ValueError(f"`eta_sense` must be 'optimistic' or 'pessimistic', got {eta_sense!r}")
     return 1 if eta_sense == "optimistic" else -1
 
@@ -241,7 +243,7 @@ def line9(
 ) -> Program:
     """Line 9's program: max_pi min_pibar L^(o)(pi, pibar) with optimistic etas (by
     default); ``adversary_moves=False`` plans against the given adversary (nominal)."""
-    return Program(9, lam, b, objective, _eta_mode(eta_mode), _sense(eta_sense), adversary_moves)
+    return Program(9, lam, b, objective, _eta_mode(eta_mode), eta_sign(eta_sense), adversary_moves)
 
 
 def line10(
@@ -253,7 +255,7 @@ def line10(
 ) -> Program:
     """Line 10's program: min_pibar L^(p)(pi_t, pibar) with pi_t fixed and pessimistic
     etas (by default)."""
-    return Program(10, lam, b, objective, _eta_mode(eta_mode), _sense(eta_sense))
+    return Program(10, lam, b, objective, _eta_mode(eta_mode), eta_sign(eta_sense))
 
 
 def _evaluator(

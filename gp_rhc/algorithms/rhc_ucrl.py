@@ -73,16 +73,16 @@ class RHCUCRL:
         self.nu = 0.0  # the dual variant's multiplier
         self.policy, self.adversary = policy, adversary
         self.last_plan: PlanResult | None = None  # the solve that chose (policy, adversary)
-        self.beta = self.beta_of(model)
+        self.beta = self.current_beta()
 
     @property
     def weight(self) -> float:
         """The weight of the constraint term: nu for a dual variant, else lam."""
         return self.nu if self.variant.dual else self.lam
 
-    def beta_of(self, model) -> float:
-        """beta_t from the schedule (0 for a variant that plans on the mean)."""
-        return self.schedule(model) if self.variant.hallucinate else 0.0
+    def current_beta(self) -> float:
+        """beta_t of the model as it is (0 for a variant that plans on the mean)."""
+        return self.schedule(self.model) if self.variant.hallucinate else 0.0
 
     def observe(self, traj: Trajectory) -> None:
         """Line 8: add the episode's transitions to the model (and, for a dual variant,
@@ -98,7 +98,7 @@ class RHCUCRL:
 
     def plan(self, generator: torch.Generator) -> PlanResult:
         """beta_t from the schedule, then lines 9 and 10 for the next episode."""
-        self.beta = self.beta_of(self.model)
+        self.beta = self.current_beta()
         problem = PlanningProblem(
             self.task, self.model, self.beta, self.weight, self.b, self.variant, generator
         )

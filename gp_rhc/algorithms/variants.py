@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gp_rhc.solvers import ETA_SENSES, OBJECTIVES
+
 
 @dataclass(frozen=True)
 class Variant:
@@ -46,12 +48,12 @@ class Variant:
     hallucinate: bool = True
 
     def __post_init__(self) -> None:
-        if self.objective not in ("rectified", "lagrangian"):
+        if self.objective not in OBJECTIVES:
             raise ValueError(
                 f"variant {self.name!r}: `objective` must be 'rectified' or 'lagrangian', "
                 f"got {self.objective!r}"
             )
-        if self.line9_eta_sense not in ("optimistic", "pessimistic"):
+        if self.line9_eta_sense not in ETA_SENSES:
             raise ValueError(
                 f"variant {self.name!r}: `line9_eta_sense` must be 'optimistic' or "
                 f"'pessimistic', got {self.line9_eta_sense!r}"

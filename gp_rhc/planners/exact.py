@@ -39,7 +39,7 @@ import torch
 
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import AffinePolicy, BoxPolicy, adversary_policy, agent_policy
-from gp_rhc.solvers import lagrangian, rectified
+from gp_rhc.solvers import OBJECTIVE_FUNCTIONS, eta_sign
 from gp_rhc.validation import require_float, require_int
 
 CHUNK = 512  # pairs per batched DP (memory: CHUNK x S x E x Q next states)
@@ -160,7 +160,7 @@ class Resolution:
         i, fi = locate(self.a, a)
         j, fj = locate(self.abar, abar)
         s = torch.arange(len(self.x)).expand_as(i)
-        t = table
+        t = table  # [S, A, A]
         return (
             t[s, i, j] * (1 - fi) * (1 - fj)
             + t[s, i + 1, j] * fi * (1 - fj)
@@ -308,7 +308,7 @@ class ExactPlanner:
 
     def objective(self, problem: PlanningProblem):
         """L(J_r, J_u) of the problem's variant (rectified or Lagrangian)."""
-        combine = rectified if problem.variant.objective == "rectified" else lagrangian
+        combine = OBJECTIVE_FUNCTIONS[problem.variant.objective]
         return lambda J_r, J_u: combine(J_r, J_u, problem.weight, problem.b)
 
     def line9_values(self, grid: Resolution, problem, tables, agents: torch.Tensor):
@@ -316,7 +316,7 @@ class ExactPlanner:
         box's centre alone for a variant that plans against none), min_pibar L^(o), and
         that adversary's index and the worst grid exit, each [P]."""
         v = problem.variant
-        sense = 1 if v.line9_eta_sense == "optimistic" else -1
+        sense = eta_sign(v.line9_eta_sense)
         advs = self.adversaries if v.line9_adversary else torch.zeros_like(self.adversaries[:1])
         P, Q = len(agents), len(advs)
         J_r, J_u, exits = self.values(
@@ -325,11 +325,13 @@ class ExactPlanner:
         worst, j = self.objective(problem)(J_r, J_u).reshape(P, Q).min(1)
         return worst, j, exits.reshape(P, Q).amax(1)
 
-    def line9_score(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
+    def line9_score(self, problem: PlanningProblem, policy: BoxPolicy, tables=None) -> float:
         """min_pibar L^(o)(pi, pibar) over the class at the fine resolution for any affine
-        ``policy`` (in the class or not): what line 9 scores it."""
-        tables = self.fine.posterior(problem.model)
-        worst, _, _ = self.line9_values(self.fine, problem, tables, policy.vector().detach()[None])
+        ``policy`` (in the class or not): what line 9 scores it (``tables``: the fine
+        posterior, computed here if None)."""
+        tables = self.fine.posterior(problem.model) if tables is None else tables
+        agent = policy.vector().detach()[None]
+        worst, _, _ = self.line9_values(self.fine, problem, tables, agent)
         return float(worst[0])
 
     def solve(self, grid: Resolution, problem: PlanningProblem, tables=None) -> dict:

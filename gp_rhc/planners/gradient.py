@@ -96,5 +96,6 @@ class GradientPlayPlanner:
         class minus its score of the policy gradient play chose (min over the class's
         adversaries of L^(o), by the same DP). Positive: the class holds a better agent;
         negative: gradient play found one between the grid's points."""
-        best = self.exact.solve(self.exact.fine, problem)["line9_L"]
-        return best - self.exact.line9_score(problem, policy)
+        tables = self.exact.fine.posterior(problem.model)  # once, for both
+        best = self.exact.solve(self.exact.fine, problem, tables)["line9_L"]
+        return best - self.exact.line9_score(problem, policy, tables)
