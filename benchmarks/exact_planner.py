@@ -1,11 +1,14 @@
-"""The exact planner against gradient play: one episode's planning (lines 9 and 10) on the
-theory experiment's RKHS world, at several model sizes, and gradient play's line-9 solve
-error measured by the exact DP on the same model.
+"""The exact planner against gradient play: one whole episode of the theory experiment's
+RKHS world (play, ledger, line 8, lines 9 and 10) at several model sizes, and gradient
+play's line-9 solve error measured by the exact DP on the same model.
 
-Both planners solve the same problem (the theory config: H = 10, b = 6, lam = 5, the
-RKHS beta of the model) on an exact GP holding n true transitions drawn uniformly on the
-operating box. The exact planner's time includes its certificate (the second solve at
-half resolution). Run: ``python benchmarks/exact_planner.py`` (about two minutes).
+Both algorithms run the theory config (H = 10, b = 6, lam = 5, the RKHS beta), one with
+``planner.kind = "exact"`` (its defaults; its certificate, the second solve at half
+resolution, included), on an exact GP that already holds n true transitions drawn
+uniformly on the operating box, with the planner's previous solve done at that n (as in
+a run, where the episode before left its grid posterior in place). The episode is
+[`play_episode`][gp_rhc.runner.play_episode], the runner's own, with a comparator in the
+ledger. Run: ``python benchmarks/exact_planner.py`` (about two minutes, one thread).
 """
 
 from __future__ import annotations
@@ -14,68 +17,69 @@ import time
 
 import torch
 
-from gp_rhc.algorithms.rhc_ucrl import build_schedule
-from gp_rhc.algorithms.variants import variant
+from gp_rhc.algorithms import make_algorithm
 from gp_rhc.config import load_config
 from gp_rhc.envs import make
-from gp_rhc.models.base import build_model
-from gp_rhc.planners import PlanningProblem, make_planner
-from gp_rhc.policies import adversary_policy, agent_policy
+from gp_rhc.planners import PlanningProblem
+from gp_rhc.policies import agent_policy
+from gp_rhc.runner import Comparator, play_episode
 
-SIZES = (0, 250, 1000)
+SIZES = (0, 250, 1000, 2000)
+CONFIG = "experiments/theory_rkhs/run.toml"
+
+
+def episode(kind: str, n: int):
+    """(seconds of one episode, seconds of its planning, the algorithm after it)."""
+    cfg = load_config(CONFIG, planner={"kind": kind})
+    task = make(cfg.task, **cfg.task_options)
+    algo = make_algorithm(task, cfg, cfg.b, torch.Generator().manual_seed(0))
+    if n:
+        Z = task.sample_box(n, torch.Generator().manual_seed(n))
+        noise = torch.randn(n, 1, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+        algo.model.add_data(Z, task.true_difference(Z) + task.noise_std * noise)
+    algo.plan(torch.Generator().manual_seed(2))  # the solve of the episode before
+    comparator = Comparator(agent_policy(task), "benchmark")
+    plan = algo.plan
+    spent = []
+
+    def timed_plan(gen):
+        t0 = time.perf_counter()
+        out = plan(gen)
+        spent.append(time.perf_counter() - t0)
+        return out
+
+    algo.plan = timed_plan
+    t0 = time.perf_counter()
+    play_episode(task, algo, 0, cfg.b, comparator, cfg, "benchmark")
+    total = time.perf_counter() - t0
+    algo.plan = plan
+    return total, spent[0], algo
 
 
 def main() -> None:
     torch.set_num_threads(1)
-    base = load_config("experiments/theory_rkhs/run.toml")
-    task = make(base.task, **base.task_options)
-    exact_cfg = load_config("experiments/theory_rkhs/run.toml", planner={"kind": "exact"})
     print(
-        f"{'n':>6} {'exact s':>9} {'gradient s':>11} {'ratio':>7} {'line9 solve error':>18} "
-        f"{'resolution gap':>15} {'grid exit':>10}"
+        f"{'n':>6} {'exact episode s':>16} {'(planning)':>11} {'gradient episode s':>19} "
+        f"{'(planning)':>11} {'ratio':>7} {'line9 solve error':>18} {'resolution gap':>15}"
     )
     for n in SIZES:
-        model = build_model(task, base.model, 0)
-        if n:
-            Z = task.sample_box(n, torch.Generator().manual_seed(n))
-            model.add_data(
-                Z,
-                task.true_difference(Z)
-                + task.noise_std
-                * torch.randn(
-                    n, 1, generator=torch.Generator().manual_seed(1), dtype=torch.float64
-                ),
-            )
-        beta = build_schedule(task, base)(model)
-        problem = PlanningProblem(
-            task,
-            model,
-            beta,
-            base.lam,
-            base.b,
-            variant("rhc_ucrl"),
-            torch.Generator().manual_seed(0),
-        )
-        times = {}
-        results = {}
-        for name, cfg in (("exact", exact_cfg), ("gradient", base)):
-            planner = make_planner(task, cfg.planner, torch.Generator().manual_seed(0))
-            pi, pibar = agent_policy(task), adversary_policy(task)
-            pi.randomize(torch.Generator().manual_seed(2), 0.1)
-            t0 = time.perf_counter()
-            results[name] = planner.plan(problem, pi, pibar)
-            times[name] = time.perf_counter() - t0
-            if name == "exact":
-                exact = planner
-        best = results["exact"].diagnostics["line9_L"]
-        error = best - exact.line9_score(problem, results["gradient"].policy)
-        d = results["exact"].diagnostics
+        t_exact, p_exact, exact = episode("exact", n)
+        t_grad, p_grad, grad = episode("gradient", n)
+        # gradient play's choice scored by the exact DP on the same model and beta
+        d = exact.last_plan.diagnostics
+        error = d["line9_L"] - exact.planner.line9_score(problem_of(exact), grad.last_plan.policy)
         print(
-            f"{n:>6} {times['exact']:>9.2f} {times['gradient']:>11.2f} "
-            f"{times['gradient'] / times['exact']:>7.2f} {error:>18.4f} "
-            f"{d['resolution_gap']:>15.4f} {d['grid_exit']:>10.2f}"
+            f"{n:>6} {t_exact:>16.3f} {p_exact:>11.3f} {t_grad:>19.2f} {p_grad:>11.2f} "
+            f"{t_grad / t_exact:>7.1f} {error:>18.4f} {d['resolution_gap']:>15.4f}"
         )
-    print("ratio = gradient play's time / the exact planner's (above 1: the exact one is faster)")
+    print("ratio = gradient play's episode time / the exact planner's")
+
+
+def problem_of(algo) -> PlanningProblem:
+    """The planning problem of the algorithm's last solve (its model, beta, weight)."""
+    return PlanningProblem(
+        algo.task, algo.model, algo.beta, algo.weight, algo.b, algo.variant, torch.Generator()
+    )
 
 
 if __name__ == "__main__":

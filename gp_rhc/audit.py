@@ -47,6 +47,7 @@ from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash
 from gp_rhc.records import EpisodeRecord, model_data, read_records
 from gp_rhc.seeding import AUDIT_STREAM, TRAJECTORY_STREAM, generator
 from gp_rhc.solvers import Player, best_response, gradient_play, hallucinated_value
+from gp_rhc.validation import require_int
 
 LEMMAS = (
     "transition_bind",
@@ -74,6 +75,14 @@ class AuditOptions:
     minmax_iters: int = 60
     minmax_restarts: int = 4
     lsigma_points: int = 2000
+    every: int = 1  # audit episodes 1, every, 2 every, ... and the last (long runs)
+
+    def __post_init__(self) -> None:
+        require_int("audit option `every`", self.every)
+
+    def audited(self, episode: int, last: int) -> bool:
+        """True when ``episode`` (of ``last`` done) is one this audit examines."""
+        return episode in (1, last) or episode % self.every == 0
 
 
 def _log10(x: float) -> float:
@@ -485,7 +494,7 @@ def audit_run(
     gen = generator(cfg.seed, AUDIT_STREAM)
     K = run_constants(task, cfg, records, opts, gen)
     rows, errors = [], []
-    for rec in records:
+    for rec in (r for r in records if opts.audited(r.episode, done)):
         t0 = time.perf_counter()
         model = rebuild_model(task, cfg, data, rec)
         rows += audit_episode(task, cfg, b, rec, model, K, ledger[rec.episode], opts, gen)

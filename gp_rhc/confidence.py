@@ -140,6 +140,20 @@ class RecalibratedBeta(BetaSchedule):
         return torch.full((model.output_dim,), self.value, dtype=torch.float64)
 
 
+class ScaledBeta(BetaSchedule):
+    """``scale`` times another schedule's beta: a deliberately miscalibrated confidence
+    set (``scale < 1``: a negative control whose coverage should fail), or an inflated one.
+    """
+
+    def __init__(self, schedule: BetaSchedule, scale: float) -> None:
+        self.schedule = schedule
+        self.scale = require_float("scale", scale, low=0.0, low_open=True)
+        self.name = f"{schedule.name} x {scale:g}"
+
+    def per_output(self, model) -> torch.Tensor:
+        return self.scale * self.schedule.per_output(model)
+
+
 def make_schedule(name: str, **kw) -> BetaSchedule:
     """Build a schedule by name: rkhs(B, R, delta), igp_ucb(B, R, T, delta), constant(value),
     recalibrated(target, value)."""

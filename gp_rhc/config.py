@@ -97,6 +97,9 @@ class BetaConfig:
     B: float = setting(1.0, 0.0, BIG, low_open=True, doc="RKHS-norm bound of f")
     R: float | None = setting(None, 0.0, BIG, low_open=True, doc="noise level (task's if unset)")
     target: float = setting(0.95, 0.0, 1.0, True, True, doc="recalibrated: target coverage")
+    scale: float = setting(
+        1.0, 0.0, BIG, low_open=True, doc="multiplies beta_t (1: as the schedule says; a control)"
+    )
 
 
 @dataclass(frozen=True)
@@ -124,7 +127,9 @@ class LedgerConfig:
     """``[ledger]``: the budget of the ground-truth evaluation on the true f."""
 
     eval_particles: int = setting(16, 2, 10**6, doc="noise sequences per evaluation (>= 2)")
-    br_iters: int = setting(100, 1, 10**6, doc="best-response gradient steps")
+    br_iters: int = setting(
+        100, 0, 10**6, doc="best-response gradient steps (0: the best of the starts, no descent)"
+    )
     br_restarts: int = setting(4, 1, 1000, doc="best-response starts")
     oracle: bool = setting(True, doc="compute pi* (regret is unknown without it)")
     oracle_iters: int = setting(100, 1, 10**6, doc="oracle gradient steps")

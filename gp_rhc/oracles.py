@@ -145,13 +145,14 @@ def score_candidates(
     generator: torch.Generator | None = None,
     tolerance: float = 1e-6,
     grid_points: int = 0,
+    iters: int = 200,
 ) -> Oracle:
-    """Score every candidate agent by best responses (J_r and J_u, one batch each) and
-    return the best as an [`Oracle`][gp_rhc.oracles.Oracle]: the feasible one of largest robust
-    reward, else
-    the least infeasible. ``sources`` names where each candidate came from."""
+    """Score every candidate agent by best responses (J_r and J_u, one batch each, of
+    ``iters`` gradient steps) and return the best as an [`Oracle`][gp_rhc.oracles.Oracle]:
+    the feasible one of largest robust reward, else the least infeasible. ``sources``
+    names where each candidate came from."""
     pop = Population.of(candidates)
-    kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points)
+    kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points, iters=iters)
     R, _ = best_responses(task, pop, adversary, "J_r", noise, **kw)
     U, _ = best_responses(task, pop, adversary, "J_u", noise, **kw)
     sources = sources or ["given"] * len(candidates)

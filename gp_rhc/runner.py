@@ -104,6 +104,7 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
             cfg.ledger.br_restarts,
             gen,
             grid_points=cfg.ledger.grid_points,
+            iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
         )
     else:
         o = oracle_pi_star(
@@ -269,6 +270,28 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
         L_pibar=algo.adversary.lipschitz(),
         diagnostics=dict(plan.diagnostics) if plan is not None else {},
     )
+
+
+def play_episode(task, algo, t: int, b: float, comparator, cfg: RunConfig, run_hash: str):
+    """Episode t + 1 of Algorithm 1: play the pair (pi_t, pibar_t) on the true f, score it
+    against the comparator ([`evaluate_episode`][gp_rhc.runner.evaluate_episode]), add
+    the transitions (line 8) and solve lines 9 and 10 for the next episode. Every draw
+    comes from the episode's generator ``generator(cfg.seed, t)``.
+
+    Returns:
+        (the ledger row without ``seconds``, the episode's record, a copy of the played
+        policy).
+    """
+    gen = generator(cfg.seed, t)
+    with torch.no_grad():
+        traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
+    row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, comparator, cfg, gen)}
+    record = episode_record(algo, t + 1, traj, run_hash)
+    algo.observe(traj)
+    row["info_gain"] = float(algo.model.information_gain.sum())
+    row.update(algo.plan(gen).diagnostics)
+    record.next_beta = algo.beta
+    return row, record, record.policy
 
 
 def progress_line(row: dict, episodes: int, width: int = 20) -> str:
@@ -438,10 +461,7 @@ def run(
         comparator = start.comparator or initial_comparator(task, cfg, oracle)
         for t in range(start.episode, cfg.episodes):
             t0 = time.perf_counter()
-            gen = generator(cfg.seed, t)
-            with torch.no_grad():
-                traj = task.rollout(algo.policy, algo.adversary, n=1, generator=gen)
-            row = {"episode": t + 1, **evaluate_episode(task, algo, traj, b, comparator, cfg, gen)}
+            row, record, played = play_episode(task, algo, t, b, comparator, cfg, run_hash)
             if row["regret_cause"] == "oracle beaten":  # best known: the played policy
                 print(
                     f"{out}: episode {t + 1}: the played policy beat the comparator "
@@ -449,12 +469,7 @@ def run(
                     f"{row['regret']:.4g}); it is the comparator from episode {t + 2} on",
                     flush=True,
                 )
-                comparator = Comparator(copy.deepcopy(algo.policy), f"played, episode {t + 1}")
-            record = episode_record(algo, t + 1, traj, run_hash)
-            algo.observe(traj)
-            row["info_gain"] = float(algo.model.information_gain.sum())
-            row.update(algo.plan(gen).diagnostics)
-            record.next_beta = algo.beta
+                comparator = Comparator(played, f"played, episode {t + 1}")
             write_record(out, record)
             row["seconds"] = time.perf_counter() - t0
             row = ledger.append(row)

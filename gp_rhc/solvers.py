@@ -118,8 +118,9 @@ def gradient_play(
     tol: float = 1e-4,
     window: int = 10,
 ) -> tuple[list[float], int, bool]:
-    """Simultaneous gradient play; returns (history of ``main``, iterations, converged)."""
-    require_int("iters", iters)
+    """Simultaneous gradient play; returns (history of ``main``, iterations, converged).
+    ``iters = 0`` plays no round (the players keep their parameters)."""
+    require_int("iters", iters, 0)
     history: list[float] = []
     for it in range(1, iters + 1):
         vals = objectives()

@@ -12,13 +12,17 @@ workers = 2                       # local processes, one torch thread each
 
 Optional keys: ``variants`` (a table of named config overrides, e.g.
 ``[variants.theory] beta = {schedule = "rkhs"}``; each is crossed with the grid and
-labels its runs in the figures), ``figures`` (the figures' folder, relative to the
-working directory; ``out/figures`` by default) and ``anchors`` (published curves for the
-paper-style figure: ``[[anchors]] file = "...", label = "...", steps = 200``) and
-``audit`` (a table of [`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g. ``audit =
-{particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons) and
-``trajectory = true`` (write the worst-case trajectory of the first RHC-UCRL cell, lowest
-seed, for the trajectory figure: [`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
+labels its runs in the figures; a variant's ``base`` names another run config to start
+from, relative to the sweep file, whose task and lam it takes unless the sweep lists
+``tasks`` or ``lams``: one sweep over several worlds; its ``seeds`` replace the
+sweep's), ``figures`` (the figures' folder,
+relative to the working directory; ``out/figures`` by default), ``anchors`` (published
+curves for the paper-style figure: ``[[anchors]] file = "...", label = "...", steps =
+200``), ``audit`` (a table of [`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g.
+``audit = {particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons, or
+``every = 25`` to audit every 25th episode of a long run) and ``trajectory = true``
+(write the worst-case trajectory of the first RHC-UCRL cell, lowest seed, for the
+trajectory figure: [`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
 audited there (exact models). A cell is finished when its folder holds the complete,
@@ -136,24 +140,34 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
     if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
         raise ValueError("sweep key `variants` must be a table of tables of config overrides")
     cells = []
-    for task, algorithm, lam, (variant, extra), seed in itertools.product(
-        tasks, algorithms, lams, variants.items(), seeds
-    ):
-        # the lam the algorithm uses: RH-UCRL has no penalty, whatever the grid says
-        used = lam if VARIANTS.get(algorithm, Variant(algorithm)).constrained else 0.0
-        overrides = {"task": task, "algorithm": algorithm, "lam": used, "seed": seed}
-        parts = (
-            [algorithm] + ([f"lam={used:g}"] if len(lams) > 1 else []) + [variant] * bool(variant)
-        )
-        if len(parts) > 1:  # one curve per lam and per variant
-            overrides["label"] = ", ".join(parts)
-        if variant:
-            overrides.update(extra, label=overrides["label"])
-        load_config(base, **overrides)  # validate every cell before running any
-        name = f"{task}_{algorithm}_lam{used:g}{'_' + variant if variant else ''}_s{seed}"
-        if any(c.out.endswith("/" + name) for c in cells):  # rh_ucrl under several lams
-            continue
-        cells.append(Cell(base, overrides, str(Path(data["out"]) / name)))
+    for variant, extra in variants.items():
+        # a variant may start from its own run config (``base``, relative to the sweep
+        # file); its task and lam are then that file's unless the sweep lists them
+        extra = dict(extra)
+        vbase = str((path.parent / extra.pop("base")).resolve()) if "base" in extra else base
+        vcfg = load_config(vbase) if vbase != base else cfg
+        vseeds = _list_of(extra, "seeds", int, path) if "seeds" in extra else seeds
+        extra.pop("seeds", None)
+        vtasks = tasks if "tasks" in data else [vcfg.task]
+        vlams = lams if "lams" in data else [vcfg.lam]
+        for task, algorithm, lam, seed in itertools.product(vtasks, algorithms, vlams, vseeds):
+            # the lam the algorithm uses: RH-UCRL has no penalty, whatever the grid says
+            used = lam if VARIANTS.get(algorithm, Variant(algorithm)).constrained else 0.0
+            overrides = {"task": task, "algorithm": algorithm, "lam": used, "seed": seed}
+            parts = (
+                [algorithm]
+                + ([f"lam={used:g}"] if len(vlams) > 1 else [])
+                + [variant] * bool(variant)
+            )
+            if len(parts) > 1:  # one curve per lam and per variant
+                overrides["label"] = ", ".join(parts)
+            if variant:
+                overrides.update({"label": overrides["label"], **extra})  # its own label wins
+            load_config(vbase, **overrides)  # validate every cell before running any
+            name = f"{task}_{algorithm}_lam{used:g}{'_' + variant if variant else ''}_s{seed}"
+            if any(c.out.endswith("/" + name) for c in cells):  # rh_ucrl under several lams
+                continue
+            cells.append(Cell(vbase, overrides, str(Path(data["out"]) / name)))
     return cells, data
 
 

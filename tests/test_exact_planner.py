@@ -215,3 +215,25 @@ def test_range_best_equals_the_best_over_each_range(sense):
                 a, b = min(a, S - 1), max(b, 0)
                 part = W[k, a : b + 1]
                 assert got[k, m] == (part.max() if sense > 0 else part.min())
+
+
+@pytest.mark.parametrize("n", [0, 12, 60])
+def test_branch_and_bound_line9_equals_enumerating_every_pair(n):
+    """The pruned max-min returns the enumeration's first maximiser and value, also where
+    many agents tie (n = 0: the prior)."""
+    task = make("rkhs", horizon=4, hazard=0.3, b=B)
+    cfg = load_config(TINY, task_options={"horizon": 4, "hazard": 0.3, "b": B})
+    model = build_model(task, cfg.model, 0)
+    if n:
+        Z = task.sample_box(n, torch.Generator().manual_seed(n))
+        model.add_data(Z, task.true_difference(Z))
+    options = {"points": 5, "state_points": 21, "action_points": 5, "certify": False}
+    planner = make_planner(task, cfg.planner.__class__(kind="exact", options=options), None)
+    for name in ("rhc_ucrl", "rh_ucrl"):
+        p = problem(task, model, name)
+        tables = planner.fine.posterior(model)
+        worst, _, exits = planner.line9_values(planner.fine, p, tables, planner.agents)
+        i, value, exit9, pairs = planner.line9_argmax(planner.fine, p, tables, batch=2)
+        assert i == int(worst.argmax())
+        assert value == float(worst[i]) and exit9 == float(exits[i])
+        assert pairs <= len(planner.agents) * len(planner.adversaries)

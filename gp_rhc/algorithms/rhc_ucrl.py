@@ -15,7 +15,7 @@ import torch
 
 from gp_rhc.algorithms.variants import Variant, variant
 from gp_rhc.bounds import lam_schedule
-from gp_rhc.confidence import RecalibratedBeta, make_schedule
+from gp_rhc.confidence import RecalibratedBeta, ScaledBeta, make_schedule
 from gp_rhc.envs import Task, Trajectory
 from gp_rhc.models.base import build_model
 from gp_rhc.planners import PlanningProblem, PlanResult, make_planner
@@ -25,7 +25,8 @@ INIT_SCALE = 0.1
 
 
 def build_schedule(task: Task, cfg):
-    """The beta_t schedule of the config's [beta] section."""
+    """The beta_t schedule of the config's [beta] section (times ``scale`` where it is
+    not 1: [`ScaledBeta`][gp_rhc.confidence.ScaledBeta])."""
     c = cfg.beta
     R = task.noise_std if c.R is None else c.R
     kw = {
@@ -34,7 +35,8 @@ def build_schedule(task: Task, cfg):
         "constant": dict(value=c.value),
         "recalibrated": dict(target=c.target, value=c.value),
     }[c.schedule]
-    return make_schedule(c.schedule, **kw)
+    schedule = make_schedule(c.schedule, **kw)
+    return schedule if c.scale == 1.0 else ScaledBeta(schedule, c.scale)
 
 
 class RHCUCRL:

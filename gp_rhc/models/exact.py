@@ -12,13 +12,14 @@ by marginal likelihood (botorch's ``fit_gpytorch_mll``) and the factor rebuilt.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import gpytorch
 import torch
 
 from gp_rhc.models.cholesky import JitterLog, QuadForm, append_rows, robust_cholesky
-from gp_rhc.models.kernels import CrossKernel, evaluate, make_kernel
+from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate, make_kernel
 from gp_rhc.validation import require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
@@ -221,6 +222,48 @@ class ExactGPModel:
             var = prior_var - QuadForm.apply(k_star, self.L)
         std = var.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
+
+    def posterior_change(
+        self, z: torch.Tensor | tuple[torch.Tensor, ...], since: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the data after the first ``since`` points changed in the posterior at z.
+
+        With the factor [[L, 0], [B^T, C]] of K + lam I over the first n = ``since`` points
+        and the m after them, and v(z) = L^{-1} k(X, z), the new block of the whitened
+        cross-kernel is v_m(z) = C^{-1} (k(X_m, z) - D^T k(X, z)) with D = L^{-T} B, so
+
+            mu_new(z) = mu_old(z) + v_m(z)^T c_m,   sigma^2_new(z) = sigma^2_old(z) - |v_m(z)|^2,
+
+        (c_m the new block of L^{-1} (y - m)): the exact block update of the GP posterior,
+        in O(G n m) for G points instead of the O(G (n + m)^2) of ``predict`` (and with
+        O((sum of the axes) n) kernel evaluations on a product grid of the RBF kernel,
+        [`cross_times`][gp_rhc.models.kernels.cross_times]). Valid while the first
+        ``since`` points and the hyperparameters are those the old posterior was computed
+        with (the caller checks: [`TrackedPosterior`][gp_rhc.models.grid.TrackedPosterior]).
+
+        Args:
+            z: points [G, d], or the d axes of a product grid (meshgrid "ij" order).
+            since: n, the data the old posterior had (0 <= since <= self.n).
+
+        Returns:
+            (mean change [G, p], variance change [G, p], <= 0).
+        """
+        if not 0 <= since <= self.n:
+            raise ValueError(f"`since` must be in [0, {self.n}], got {since}")
+        G = math.prod(len(a) for a in z) if isinstance(z, tuple) else z.shape[0]
+        p, n, m = self.output_dim, since, self.n - since
+        if m == 0:
+            zero = torch.zeros(G, p, dtype=torch.float64)
+            return zero, zero.clone()
+        with torch.no_grad():
+            L_old, Bt = self.L[:, :n, :n], self.L[:, n:, :n]  # [p, n, n], [p, m, n]
+            C, c_m = self.L[:, n:, n:], self._c[:, n:]  # [p, m, m], [p, m, 1]
+            D = torch.linalg.solve_triangular(L_old.mT, Bt.mT, upper=True)  # [p, n, m]
+            eye = torch.eye(m, dtype=torch.float64).expand(p, m, m)
+            # (k(X_m, z) - D^T k(X, z))^T = k(z, X_all) [-D; I]
+            rhs = cross_times(self.kernel, self.Z, z, torch.cat([-D, eye], -2))  # [p, G, m]
+            vT = torch.linalg.solve_triangular(C.mT, rhs, upper=True, left=False)
+        return (vT @ c_m).squeeze(-1).T, -vT.pow(2).sum(-1).T
 
     @property
     def information_gain(self) -> torch.Tensor:

@@ -98,3 +98,45 @@ class CrossKernel:
             self.offset - 0.5 * zs.pow(2).sum(-1, keepdim=True), zs, self.X_scaled_T
         )
         return torch.exp(log_k)
+
+
+def cross_times(
+    kernel: gpytorch.kernels.ScaleKernel,
+    X: torch.Tensor,
+    z: torch.Tensor | tuple[torch.Tensor, ...],
+    M: torch.Tensor,
+    chunk: int = 4096,
+) -> torch.Tensor:
+    """k(z, X) @ M [p, G, m] for inputs X [N, d] and a matrix M [p, N, m], without the
+    [G, N] kernel matrix in memory at once.
+
+    ``z`` is points [G, d], or a product grid given by its d axes (1-D tensors; the
+    points in ``torch.meshgrid(*axes, indexing="ij")`` order). On a grid the RBF kernel
+    factorises over dimensions, k(z, x) = s prod_d exp(-(z_d - x_d)^2 / (2 l_d^2)), so
+    the product is a chain of matrix products over the axes with sum_d |axis_d| N kernel
+    exponentials instead of G N; other kernels evaluate the grid's points.
+    """
+    if isinstance(z, tuple):
+        if not isinstance(kernel.base_kernel, gpytorch.kernels.RBFKernel):
+            z = torch.stack(torch.meshgrid(*z, indexing="ij"), -1).reshape(-1, len(z))
+        else:
+            return _rbf_grid_times(kernel, X, z, M)
+    cross = CrossKernel(kernel, X)
+    return torch.cat([cross(z[k : k + chunk]) @ M for k in range(0, z.shape[0], chunk)], -2)
+
+
+def _rbf_grid_times(kernel, X: torch.Tensor, axes: tuple, M: torch.Tensor) -> torch.Tensor:
+    """``cross_times`` on a product grid for the RBF kernel (see there)."""
+    ls = kernel.base_kernel.lengthscale.detach()[:, 0]  # [p, d]
+    factors = [  # [p, |axis_d|, N]
+        torch.exp(-0.5 * ((axis[None, :, None] - X[None, None, :, d]) / ls[:, d, None, None]) ** 2)
+        for d, axis in enumerate(axes)
+    ]
+    p, N = ls.shape[0], X.shape[0]
+    E = torch.ones(p, 1, N, dtype=torch.float64)
+    for f in factors[:-1]:  # [p, G', N], the grid's leading axes
+        E = (E[:, :, None, :] * f[:, None, :, :]).reshape(p, -1, N)
+    last = factors[-1][..., None] * M[:, None]  # [p, A, N, m]
+    A, m = last.shape[1], M.shape[-1]
+    out = E @ last.permute(0, 2, 1, 3).reshape(p, N, A * m)  # [p, G', A m]
+    return kernel.outputscale.detach()[:, None, None] * out.reshape(p, -1, m)

@@ -37,6 +37,7 @@ import math
 import numpy as np
 import torch
 
+from gp_rhc.models.grid import TrackedPosterior
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import AffinePolicy, BoxPolicy, adversary_policy, agent_policy
 from gp_rhc.solvers import OBJECTIVE_FUNCTIONS, eta_sign
@@ -139,13 +140,16 @@ class Resolution:
         xi, w = np.polynomial.hermite_e.hermegauss(nodes)  # weight exp(-x^2 / 2)
         self.xi = torch.tensor(xi, dtype=torch.float64)
         self.w = torch.tensor(w / w.sum(), dtype=torch.float64)
+        self.tracked: TrackedPosterior | None = None
 
     def posterior(self, model) -> tuple[torch.Tensor, torch.Tensor]:
-        """mu and sigma on the grid of (s, a, abar), each [S, A, A]."""
+        """mu and sigma on the grid of (s, a, abar), each [S, A, A]: the model's posterior,
+        updated in O(G n m) for the m points added since the last call where the model
+        allows it ([`TrackedPosterior`][gp_rhc.models.grid.TrackedPosterior])."""
         S, A = len(self.x), len(self.a)
-        z = torch.stack(torch.meshgrid(self.x, self.a, self.abar, indexing="ij"), -1)
-        with torch.no_grad():
-            mu, sigma = model.predict(z.reshape(-1, 3))
+        if self.tracked is None:
+            self.tracked = TrackedPosterior((self.x, self.a, self.abar))
+        mu, sigma = self.tracked(model)
         return mu.reshape(S, A, A), sigma.reshape(S, A, A)
 
     def at_actions(self, table: torch.Tensor, a: torch.Tensor, abar: torch.Tensor):
@@ -311,19 +315,90 @@ class ExactPlanner:
         combine = OBJECTIVE_FUNCTIONS[problem.variant.objective]
         return lambda J_r, J_u: combine(J_r, J_u, problem.weight, problem.b)
 
-    def line9_values(self, grid: Resolution, problem, tables, agents: torch.Tensor):
-        """For each agent [P, 2]: its worst line-9 value over the class's adversaries (the
-        box's centre alone for a variant that plans against none), min_pibar L^(o), and
-        that adversary's index and the worst grid exit, each [P]."""
+    def line9_advs(self, problem: PlanningProblem) -> torch.Tensor:
+        """The adversaries line 9 plans against: the class, or the box's centre alone for
+        a variant that plans against none, [Q, P]."""
         v = problem.variant
-        sense = eta_sign(v.line9_eta_sense)
-        advs = self.adversaries if v.line9_adversary else torch.zeros_like(self.adversaries[:1])
+        return self.adversaries if v.line9_adversary else torch.zeros_like(self.adversaries[:1])
+
+    def line9_pairs(self, grid, problem, tables, agents: torch.Tensor, advs: torch.Tensor):
+        """L^(o) of every pair (agents[i], advs[j]) [P, Q] and its grid exit [P, Q]."""
         P, Q = len(agents), len(advs)
+        sense = eta_sign(problem.variant.line9_eta_sense)
         J_r, J_u, exits = self.values(
             grid, problem, tables, agents.repeat_interleave(Q, 0), advs.repeat(P, 1), sense
         )
-        worst, j = self.objective(problem)(J_r, J_u).reshape(P, Q).min(1)
-        return worst, j, exits.reshape(P, Q).amax(1)
+        return self.objective(problem)(J_r, J_u).reshape(P, Q), exits.reshape(P, Q)
+
+    def line9_values(self, grid: Resolution, problem, tables, agents: torch.Tensor):
+        """For each agent [P, 2]: its worst line-9 value over the adversaries of
+        ``line9_advs``, min_pibar L^(o), that adversary's index and the worst grid exit,
+        each [P]."""
+        L, exits = self.line9_pairs(grid, problem, tables, agents, self.line9_advs(problem))
+        worst, j = L.min(1)
+        return worst, j, exits.amax(1)
+
+    def line9_argmax(self, grid: Resolution, problem, tables, batch: int = 8):
+        """max_pi min_pibar L^(o) over the class by branch and bound, with the same answer
+        as enumerating every pair.
+
+        Every agent is first solved against a few adversaries (the grid's corners and
+        centre): the minimum over a subset is an upper bound UB_i on the agent's value.
+        Then, in rounds, the ``batch`` agents of largest bound are solved against all
+        adversaries (their exact values; the largest is a lower bound LB on the answer),
+        and the adversaries that were worst for them are added to every open agent's
+        subset. An agent with UB_i < LB cannot be the answer; the rounds end when every
+        agent with UB_i >= LB is solved exactly (ties kept, so the first maximiser is the
+        enumeration's).
+
+        Returns:
+            (the index of pi_t in the class, its value, its worst grid exit, the number
+            of pairs solved).
+        """
+        agents, advs = self.agents, self.line9_advs(problem)
+        P, Q = len(agents), len(advs)
+        if Q <= 9:
+            worst, _, exit9 = self.line9_values(grid, problem, tables, agents)
+            i = int(worst.argmax())
+            return i, float(worst[i]), float(exit9[i]), P * Q
+        side = round(Q ** (1 / advs.shape[1]))  # the grid's points per parameter
+        corner = [0, side - 1]
+        seen = torch.zeros(P, Q, dtype=torch.bool)  # pairs solved
+        L = torch.full((P, Q), math.inf, dtype=torch.float64)
+        exits = torch.zeros(P, Q, dtype=torch.float64)
+        first = {
+            sum(c * side**k for k, c in enumerate(reversed(ix)))
+            for ix in itertools.product(corner, repeat=advs.shape[1])
+        } | {Q // 2}
+
+        def solve(rows: torch.Tensor, cols: list[int]) -> None:
+            cols = torch.tensor(sorted(cols))
+            L_, e_ = self.line9_pairs(grid, problem, tables, agents[rows], advs[cols])
+            L[rows[:, None], cols] = L_
+            exits[rows[:, None], cols] = e_
+            seen[rows[:, None], cols] = True
+
+        solve(torch.arange(P), list(first))
+        exact = torch.zeros(P, dtype=torch.bool)
+        while True:
+            bound = L.min(1).values  # exact where ``exact``, else an upper bound
+            LB = bound[exact].max() if exact.any() else -math.inf
+            open_ = (~exact) & (bound >= LB)
+            if not open_.any():
+                break
+            order = torch.argsort(bound.masked_fill(~open_, -math.inf), descending=True)
+            rows = order[: min(batch, int(open_.sum()))]
+            missing = sorted(set(torch.nonzero(~seen[rows].all(0)).flatten().tolist()))
+            solve(rows, missing)
+            exact[rows] = True
+            worst = set(L[rows].argmin(1).tolist())
+            rest = torch.nonzero((~exact) & (L.min(1).values >= LB)).flatten()
+            new = sorted(j for j in worst if not seen[rest, j].all()) if len(rest) else []
+            if new:
+                solve(rest, new)
+        value = L.min(1).values.masked_fill(~exact, -math.inf)
+        i = int(value.argmax())
+        return i, float(value[i]), float(exits[i].max()), int(seen.sum())
 
     def line9_score(self, problem: PlanningProblem, policy: BoxPolicy, tables=None) -> float:
         """min_pibar L^(o)(pi, pibar) over the class at the fine resolution for any affine
@@ -338,8 +413,7 @@ class ExactPlanner:
         """Both lines at one resolution: the chosen parameters, values and grid exit
         (``tables``: the posterior on the grid, computed here if None)."""
         tables = grid.posterior(problem.model) if tables is None else tables
-        worst, _, exit9 = self.line9_values(grid, problem, tables, self.agents)
-        i = int(worst.argmax())
+        i, line9, exit9, pairs = self.line9_argmax(grid, problem, tables)
         pi = self.agents[i]
         J_r, J_u, exit10 = self.values(
             grid, problem, tables, pi.expand(len(self.adversaries), -1), self.adversaries, -1
@@ -349,9 +423,10 @@ class ExactPlanner:
         return {
             "agent": pi,
             "adversary": self.adversaries[j],
-            "line9_L": float(worst[i]),
+            "line9_L": line9,
             "line10_L": float(L10[j]),
-            "grid_exit": float(max(exit9[i], exit10[j])),
+            "grid_exit": max(exit9, float(exit10[j])),
+            "pairs": pairs + len(self.adversaries),
         }
 
     def plan(self, problem: PlanningProblem, policy: BoxPolicy, adversary: BoxPolicy):
