@@ -7,7 +7,9 @@ and 95% interval over seeds), the fitted log-log slope of R_T, the last three ep
 robust reward and robust violation, the share of the last five episodes whose played
 pair violated the constraint (J_u < b), the mean coverage of the new transitions, the
 oracle's robust reward, the wall time of a run, and for each lemma the share of the
-audited episodes in which it held. Every number is read from the runs' files.
+audited episodes in which it held; for runs of 50 episodes or more, the rates table
+(measured exponents of R_T and V_T against thm:1's, ``gp_rhc.rates``) and each series'
+planner error. Every number is read from the runs' files.
 """
 
 from __future__ import annotations
@@ -83,6 +85,63 @@ def oracle_cells(summaries: list[dict], group) -> str:
     )
 
 
+def rates_section(runs) -> list[str]:
+    """The rates table (prediction / measured exponent [95%] / held?, gp_rhc.rates) and
+    each series' planner error: gradient play's line-9 solve error against the exact DP
+    where measured, the exact planner's resolution gap and grid exit where it planned."""
+    from gp_rhc.rates import rates_table
+
+    lines = [
+        "## Rates",
+        "",
+        "Exponents of T: nominal (thm:1 written out, log factors dropped: R_T 1/2 + kappa, "
+        "V_T 1 - kappa, kappa = 0 for a fixed lam), the explicit bound's own log-log slope "
+        "over the same window (its beta_T^H and Gamma_T factors included; needs the audit's "
+        "constants), and the measured slope of log X_T over the second half of each run "
+        "(lam = T^kappa: across the runs' final values, one run per T), mean over seeds with "
+        "a 95% bootstrap interval. Held: the interval's upper end is at most the nominal "
+        "exponent (yes), at most the bound's slope (within the log factors), or above both "
+        "(no).",
+        "",
+        "| series | quantity | T | seeds | nominal | bound's slope | measured [95%] | held? "
+        "| X_T / sqrt(T Gamma_T) at T/4, T/2, T |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rates_table(runs):
+        m, lo, hi = r.measured
+        measured = f"{m:.2f} [{lo:.2f}, {hi:.2f}]" if math.isfinite(m) else "unknown"
+        bound = f"{r.bound_slope:.2f}" if math.isfinite(r.bound_slope) else "unknown"
+        scaled = ", ".join(f"{v:.3g}" for _, v in sorted(r.scaled.items())) or "-"
+        lines.append(
+            f"| {r.series} | {r.quantity} | {r.T} | {r.seeds} | {r.nominal:.2f} | {bound} "
+            f"| {measured} | {r.held} | {scaled} |"
+        )
+    lines += [
+        "",
+        "Planner error per series: gradient play's line-9 solve error (the exact DP's "
+        "max-min value minus its score of gradient play's choice, on the same model; the "
+        "episodes where it was measured), the exact planner's certificate (resolution gap: "
+        "the change of the programs' values at half the resolution; grid exit: the share of "
+        "hallucinated intervals leaving the state grid). Median [max] over the episodes of "
+        "every seed.",
+        "",
+        "| series | line-9 solve error | resolution gap | grid exit |",
+        "|---|---|---|---|",
+    ]
+    for label, group in group_runs(runs).items():
+        cells = []
+        for name in ("line9_solve_error", "resolution_gap", "grid_exit"):
+            values = [
+                float(row[name]) for run in group for row in run.rows if row.get(name, "") != ""
+            ]
+            values = [v for v in values if math.isfinite(v)]
+            cells.append(
+                f"{np.median(values):.3g} [{max(values):.3g}]" if values else "not measured"
+            )
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def summarize(path: str | Path) -> str:
     runs = load_runs(path)
     lines = [
@@ -124,6 +183,8 @@ def summarize(path: str | Path) -> str:
     lines.append("|---|" + "---|" * len(LEMMAS))
     for label, shares in audits:
         lines.append(f"| {label} | " + " | ".join(shares[k] for k in LEMMAS) + " |")
+    if any(len(r.rows) >= 50 for r in runs):  # long enough for a rate
+        lines += ["", *rates_section(runs)]
     t, m, _ = mean_band([r.col("R_T") for r in runs])
     lines += ["", f"({len(runs)} runs, {len(t)} episodes; read from `{path}`.)"]
     return "\n".join(lines) + "\n"

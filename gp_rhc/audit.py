@@ -360,15 +360,17 @@ def _algorithm_rows(task, b, rec, hm, sigma_sum, P, K, row_csv, opts, gen) -> li
 
 
 def run_constants(task, cfg, records: list[EpisodeRecord], opts: AuditOptions, gen) -> dict:
-    """Run-wide constants of thm:1: L_sigma (estimated per episode, on uniform points of
-    the box and the data so far), the largest L_pi, L_pibar and L_sigma over the
+    """Run-wide constants of thm:1: L_sigma (estimated per audited episode, on uniform
+    points of the box and the data so far: with ``opts.every > 1`` its maximum is over
+    the audited episodes only), the largest L_pi, L_pibar and L_sigma over the
     episodes, C from them, and beta_T = max_t beta_t (the last record's beta after its
     data included)."""
     from gp_rhc.bounds import C_constant, estimate_L_sigma
 
     data = model_data(records)
     L_sigma = {}
-    for rec in records:
+    last = records[-1].episode
+    for rec in (r for r in records if opts.audited(r.episode, last)):
         model = rebuild_model(task, cfg, data, rec)
         n = rec.n_data + task.horizon
         z = torch.cat([task.sample_box(opts.lsigma_points, gen), data[0][:n]])

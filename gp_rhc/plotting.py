@@ -12,7 +12,9 @@
 5. ``paper_style``: reward and cost (H - J_u) per episode against true transitions, with
    the budget, as the paper's figures draw them;
 6. ``audit``: log10 LHS/RHS per episode for each lemma (above 0 = the lemma failed);
-7. ``trajectory``: a run's worst-case trajectory, where its ``trajectory.csv`` exists.
+7. ``trajectory``: a run's worst-case trajectory, where its ``trajectory.csv`` exists;
+8. ``rates``: measured exponents of R_T and V_T against thm:1's (runs of 50 episodes or
+   more; [`plot_rates`][gp_rhc.plotting.plot_rates]).
 
 Figures are read-only: they draw what is on disk (the ledger, ``audit/`` and
 ``trajectory.csv``) and compute nothing that needs the model or a solve. A run without an
@@ -614,6 +616,67 @@ def plot_trajectory(run: RunData, out_dir: Path) -> Path:
     return _save(fig, table, out_dir, "trajectory")
 
 
+def plot_rates(runs: list[RunData], out_dir: Path) -> Path:
+    """The ``rates`` figure: R_T, V_T and the sum of robust violations (which thm:1 does
+    not bound) per fixed-lam series on log-log axes (mean over seeds), each with its
+    measured exponent over the second half [95% bootstrap] and the theorem's nominal
+    exponent drawn as a dashed line through the series at T/2
+    ([`gp_rhc.rates`][gp_rhc.rates]); and, where the runs hold lam = T^kappa families,
+    their final R_T and V_T against T with the T^(1/2 + kappa) and T^(1 - kappa) lines.
+    Values <= 0 leave gaps (R_T < 0: the played policies beat pi* while infeasible)."""
+    from gp_rhc.rates import QUANTITIES, cumulative, families, rates_table
+
+    fixed, by_kappa = families(runs)
+    rows = {(r.series, r.quantity): r for r in rates_table(runs)}
+    fig, axes = _subplots(
+        len(QUANTITIES) + bool(by_kappa),
+        "Measured rates against thm:1's exponents (dashed: nominal)",
+    )
+    table: list[dict] = []
+    for a, q in zip(axes, QUANTITIES, strict=False):
+        for label, group in fixed.items():
+            rate = rows[(label, q)]
+            t, m, _ = mean_band([cumulative(r, q) for r in group])
+            m_, lo, hi = rate.measured
+            text = f"{label}: {m_:.2f} [{lo:.2f}, {hi:.2f}]" if math.isfinite(m_) else label
+            line = _band(a, table, text, f"{label}:{q}", t, _positive(m), 0 * m)
+            half = len(t) // 2
+            if m[half] > 0 and math.isfinite(rate.nominal):
+                ref = m[half] * (t / t[half]) ** rate.nominal
+                a.plot(t, ref, "--", color=line.get_color(), lw=0.8)
+        _log_axes(a, max(len(r.rows) for r in runs))
+        a.set_xlabel("episode T")
+        a.set_title(f"{q} (exponent over T/2..T [95%])" + ("; not in thm:1" * (q == "robust_V_T")))
+        a.legend(fontsize=6)
+    if by_kappa:
+        a = axes[len(QUANTITIES)]
+        for label, group in by_kappa.items():
+            for q, style in (("R_T", "o-"), ("V_T", "s:")):
+                finals = defaultdict(list)
+                for r in group:
+                    finals[len(r.rows)].append(r.col(q)[-1])
+                Ts = np.array(sorted(finals), dtype=float)
+                m = np.array([np.mean(finals[int(T)]) for T in Ts])
+                rate = rows[(label, q)]
+                (line,) = a.plot(
+                    Ts,
+                    _positive(m),
+                    style,
+                    label=f"{label} {q}: {rate.measured[0]:.2f} (nominal {rate.nominal:.2f})",
+                )
+                if m[0] > 0:
+                    a.plot(Ts, m[0] * (Ts / Ts[0]) ** rate.nominal, "--", color=line.get_color())
+                table += [
+                    {"series": f"{label}:{q}", "label": label, "x": float(T), "mean": float(v)}
+                    for T, v in zip(Ts, m, strict=True)
+                ]
+        _log_axes(a, int(max(len(r.rows) for r in runs)))
+        a.set_xlabel("T (one run per T)")
+        a.set_title("lam = T^kappa: final R_T and V_T")
+        a.legend(fontsize=6)
+    return _save(fig, table, out_dir, "rates")
+
+
 def plot_all(
     path: str | Path,
     out_dir: str | Path | None = None,
@@ -633,6 +696,8 @@ def plot_all(
             plot_information(runs, out_dir),
             plot_audit(runs, out_dir),
         ]
+    if any(len(r.rows) >= 50 for r in runs):  # long enough for a rate
+        figures.append(plot_rates(runs, out_dir))
     with_trajectory = [r for r in runs if (r.folder / "trajectory.csv").exists()]
     if with_trajectory:  # the first run that has one (a sweep's `trajectory` key)
         figures.append(plot_trajectory(with_trajectory[0], out_dir))

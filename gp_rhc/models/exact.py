@@ -96,6 +96,16 @@ class ExactGPModel:
         self._spare: torch.Tensor | None = None  # flat memory of the factor before last
         self._L_base: torch.Tensor | None = None  # flat memory under self.L
 
+    def __getstate__(self) -> dict:
+        """What a checkpoint keeps: the factor as a compact copy, without the spare
+        buffer of the factor before last or the slack under the current one (at n = 2,000
+        they tripled the checkpoint written every episode)."""
+        state = dict(self.__dict__)
+        state["_spare"] = state["_L_base"] = None
+        if self.L is not None:
+            state["L"] = self.L.clone()
+        return state
+
     @classmethod
     def for_rkhs_task(cls, task, noise: float | None = None, **kw) -> ExactGPModel:
         """The model with the RKHS world's true kernel and known mean (the theory's model)."""

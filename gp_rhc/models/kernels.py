@@ -114,13 +114,17 @@ def cross_times(
     points in ``torch.meshgrid(*axes, indexing="ij")`` order). On a grid the RBF kernel
     factorises over dimensions, k(z, x) = s prod_d exp(-(z_d - x_d)^2 / (2 l_d^2)), so
     the product is a chain of matrix products over the axes with sum_d |axis_d| N kernel
-    exponentials instead of G N; other kernels evaluate the grid's points.
+    exponentials instead of G N; the linear kernel k(z, x) = s v z . x gives s v z (X^T M)
+    in O((G + N) d m); other kernels evaluate the points in chunks.
     """
     if isinstance(z, tuple):
-        if not isinstance(kernel.base_kernel, gpytorch.kernels.RBFKernel):
-            z = torch.stack(torch.meshgrid(*z, indexing="ij"), -1).reshape(-1, len(z))
-        else:
+        if isinstance(kernel.base_kernel, gpytorch.kernels.RBFKernel):
             return _rbf_grid_times(kernel, X, z, M)
+        z = torch.stack(torch.meshgrid(*z, indexing="ij"), -1).reshape(-1, len(z))
+    if isinstance(kernel.base_kernel, gpytorch.kernels.LinearKernel):
+        # k(z, x) = s v z . x: k(z, X) M = s v z (X^T M), O((G + N) d m)
+        scale = kernel.outputscale.detach()[:, None, None] * kernel.base_kernel.variance.detach()
+        return scale * (z @ (X.T @ M))
     cross = CrossKernel(kernel, X)
     return torch.cat([cross(z[k : k + chunk]) @ M for k in range(0, z.shape[0], chunk)], -2)
 

@@ -36,8 +36,9 @@ def test_tracked_posterior_equals_predict_after_every_batch(kernel):
     assert tracked.data.shape[0] == 60
 
 
-def test_rbf_grid_product_equals_the_dense_kernel_matrix():
-    model = ExactGPModel(3, 2, kernel="rbf", lengthscale=[[0.4, 0.7, 1.1], [1.0, 0.3, 0.5]])
+@pytest.mark.parametrize("kernel", ["rbf", "linear", "matern32"])
+def test_grid_product_equals_the_dense_kernel_matrix(kernel):
+    model = ExactGPModel(3, 2, kernel=kernel, lengthscale=[[0.4, 0.7, 1.1], [1.0, 0.3, 0.5]])
     model.kernel.outputscale = torch.tensor([1.0, 2.5], dtype=torch.float64)
     X, _ = data(40, 1)
     M = torch.randn(2, 40, 4, dtype=torch.float64)
