@@ -48,5 +48,6 @@ nav:
       - 4. Misaligned adversaries: experiments/misaligned.md
       - 5. Lane merge: experiments/lane_merge.md
       - 6. Ablations: experiments/ablations.md
+      - 7. Rates: experiments/rates.md
   - Extending: extending.md
   - API reference: api.md

@@ -1,12 +1,15 @@
-"""The exact planner against gradient play: one whole episode of the theory experiment's
-RKHS world (play, ledger, line 8, lines 9 and 10) at several model sizes, and gradient
-play's line-9 solve error measured by the exact DP on the same model.
+"""The exact planner against gradient play: one whole episode of the RKHS world (play,
+ledger, line 8, lines 9 and 10) at several model sizes, and gradient play's line-9 solve
+error measured by the exact DP on the same model.
 
-Both algorithms run the theory config (H = 10, b = 6, lam = 5, the RKHS beta), one with
-``planner.kind = "exact"`` (its defaults; its certificate, the second solve at half
-resolution, included), on an exact GP that already holds n true transitions drawn
-uniformly on the operating box, with the planner's previous solve done at that n (as in
-a run, where the episode before left its grid posterior in place). The episode is
+Both algorithms run the same world and problem (H = 10, b = 6, lam = 5, the RKHS beta,
+the ledger exact within the grid classes): the exact planner with the rates
+experiment's settings (``experiments/rates/rkhs.toml``: 41 values per action, its
+certificate, the second solve at half resolution, included), gradient play with the
+theory experiment's budget (30 steps, 2 restarts, 8 particles), on an exact GP that
+already holds n true transitions drawn uniformly on the operating box, with the
+planner's previous solve done at that n (as in a run, where the episode before left its
+grid posterior in place). The episode is
 [`play_episode`][gp_rhc.runner.play_episode], the runner's own, with a comparator in the
 ledger. Run: ``python benchmarks/exact_planner.py`` (about two minutes, one thread).
 """
@@ -25,12 +28,21 @@ from gp_rhc.policies import agent_policy
 from gp_rhc.runner import Comparator, play_episode
 
 SIZES = (0, 250, 1000, 2000)
-CONFIG = "experiments/theory_rkhs/run.toml"
+# the same RKHS world, b, lam, model and beta in both; the ledger exact within the grid
+# classes in both (experiments/rates/rkhs.toml), gradient play with the theory budget
+CONFIGS = {
+    "exact": ("experiments/rates/rkhs.toml", {}),
+    "gradient": (
+        "experiments/theory_rkhs/run.toml",
+        {"ledger": {"br_iters": 0, "br_restarts": 1, "grid_points": 9}},
+    ),
+}
 
 
 def episode(kind: str, n: int):
     """(seconds of one episode, seconds of its planning, the algorithm after it)."""
-    cfg = load_config(CONFIG, planner={"kind": kind})
+    path, overrides = CONFIGS[kind]
+    cfg = load_config(path, **overrides)
     task = make(cfg.task, **cfg.task_options)
     algo = make_algorithm(task, cfg, cfg.b, torch.Generator().manual_seed(0))
     if n:
@@ -58,6 +70,7 @@ def episode(kind: str, n: int):
 
 def main() -> None:
     torch.set_num_threads(1)
+    episode("exact", 0)  # warm-up: one-off imports and caches stay out of the table
     print(
         f"{'n':>6} {'exact episode s':>16} {'(planning)':>11} {'gradient episode s':>19} "
         f"{'(planning)':>11} {'ratio':>7} {'line9 solve error':>18} {'resolution gap':>15}"

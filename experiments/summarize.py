@@ -27,7 +27,6 @@ from gp_rhc.plotting import (
     fit_loglog_slope,
     group_runs,
     load_runs,
-    mean_band,
     oracle_infeasible_share,
 )
 
@@ -185,8 +184,9 @@ def summarize(path: str | Path) -> str:
         lines.append(f"| {label} | " + " | ".join(shares[k] for k in LEMMAS) + " |")
     if any(len(r.rows) >= 50 for r in runs):  # long enough for a rate
         lines += ["", *rates_section(runs)]
-    t, m, _ = mean_band([r.col("R_T") for r in runs])
-    lines += ["", f"({len(runs)} runs, {len(t)} episodes; read from `{path}`.)"]
+    lengths = sorted({len(r.rows) for r in runs})
+    span = f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]} to {lengths[-1]}"
+    lines += ["", f"({len(runs)} runs of {span} episodes; read from `{path}`.)"]
     return "\n".join(lines) + "\n"
 
 
