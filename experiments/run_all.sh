@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 GP_RHC=${GP_RHC:-.venv/bin/gp-rhc}
 mkdir -p results
-for name in theory_rkhs pendulum pendulum_paper_code misaligned lane_merge cartpole ablations; do
+for name in theory_rkhs pendulum pendulum_paper_code misaligned lane_merge cartpole ablations rates; do
   start=$(date +%s)
   "$GP_RHC" sweep "experiments/$name/sweep.toml"
   echo "$name $(( $(date +%s) - start )) s" | tee -a results/runtimes.txt

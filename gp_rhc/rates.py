@@ -121,7 +121,7 @@ class Rate:
         """The verdict, or why there is none (X_T <= 0 in every seed: the bound holds
         trivially)."""
         if self.not_positive == self.seeds:
-            return f"{self.quantity} <= 0 in every seed: holds trivially"
+            return f"{self.quantity} <= 0 in every seed (somewhere in its window): holds trivially"
         out = verdict(self.measured, self.nominal, self.bound_slope)
         if self.not_positive:
             out += f" ({self.not_positive} of {self.seeds} seeds <= 0, left out)"

@@ -80,7 +80,7 @@ def test_series_rates_measure_each_seed_and_scale_by_information():
     assert robust.measured[0] == pytest.approx(1.0) and math.isnan(robust.nominal)
     assert robust.held == "not bounded by thm:1 (measured only)"
     negative = rates_table([fake_run(-T, T, seed=k) for k in range(2)])[0]
-    assert negative.held == "R_T <= 0 in every seed: holds trivially"
+    assert negative.held == "R_T <= 0 in every seed (somewhere in its window): holds trivially"
 
 
 def test_family_rates_fit_across_the_runs_lengths():
