@@ -136,3 +136,13 @@ def test_transition_ratio_by_hand():
 def test_audit_needs_a_run_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="config.json is missing"):
         audit_run(tmp_path)
+
+
+def test_audit_every_kth_episode_keeps_the_first_and_the_last():
+    from gp_rhc.audit import AuditOptions
+
+    opts = AuditOptions(every=50)
+    assert [t for t in range(1, 131) if opts.audited(t, 130)] == [1, 50, 100, 130]
+    assert all(AuditOptions().audited(t, 7) for t in range(1, 8))
+    with pytest.raises(ValueError, match="every"):
+        AuditOptions(every=0)

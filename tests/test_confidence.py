@@ -122,3 +122,19 @@ def test_constant_and_recalibrated():
 def test_factory_errors(name, kw, err, message):
     with pytest.raises(err, match=message):
         make_schedule(name, **kw)
+
+
+def test_beta_scale_multiplies_the_schedule_and_is_validated():
+    from gp_rhc.algorithms.rhc_ucrl import build_schedule
+    from gp_rhc.config import config_from_dict
+    from gp_rhc.envs import make
+    from gp_rhc.models import ExactGPModel
+
+    data = {"task": "rkhs", "algorithm": "rhc_ucrl", "episodes": 2}
+    task = make("rkhs")
+    model = ExactGPModel(3, 1)
+    plain = build_schedule(task, config_from_dict({**data, "beta": {"value": 2.0}}))
+    scaled = build_schedule(task, config_from_dict({**data, "beta": {"value": 2.0, "scale": 0.1}}))
+    assert plain(model) == 2.0 and scaled(model) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="scale"):
+        config_from_dict({**data, "beta": {"scale": 0.0}})

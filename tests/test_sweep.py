@@ -142,3 +142,29 @@ def test_audit_options_of_a_sweep_are_checked(tmp_path):
     path = sweep_file(tmp_path, audit="{bogus = 4}")
     with pytest.raises(ValueError, match="sweep key `audit`"):
         load_sweep(path)
+
+
+def test_a_variant_can_start_from_its_own_base_with_its_own_seeds_and_label(tmp_path):
+    other = tmp_path / "other.toml"
+    other.write_text(
+        TINY.read_text()
+        .replace('task = "rkhs"', 'task = "misaligned"')
+        .replace("lam = 5.0", "lam = 3.0")
+        .replace("[task_options]\nhorizon = 5\n", "[task_options]\n")
+    )
+    path = sweep_file(tmp_path)
+    path.write_text(
+        path.read_text()
+        + f'[variants.elsewhere]\nbase = "{other.name}"\nseeds = [7]\nlabel = "mine"\n'
+        + "[variants.here]\n"
+    )
+    cells, _ = load_sweep(path)
+    mine = [c for c in cells if "elsewhere" in c.name]
+    # its own base's task and lam, its own seeds; the sweep's other cells keep theirs
+    assert {c.name for c in mine} == {
+        "misaligned_rhc_ucrl_lam3_elsewhere_s7",
+        "misaligned_rh_ucrl_lam0_elsewhere_s7",
+    }
+    assert all(c.base == str(other.resolve()) and c.overrides["label"] == "mine" for c in mine)
+    here = [c for c in cells if "_here_s" in c.name]
+    assert {c.overrides["seed"] for c in here} == {0, 1} and all(c.base == str(TINY) for c in here)
