@@ -15,7 +15,11 @@ the interval [s + mu(z) - beta sigma(z), s + mu(z) + beta sigma(z)] as eta range
 state, a class that contains every time-homogeneous eta(z) of the paper (z is a function
 of s for a fixed pair), so J^(o)_DP >= J^(o) and optimism J^(o) >= J(f) holds by
 construction on M_t (theory/README.md). Line 9 is then max_pi min_pibar L^(o) over the
-class and line 10 min_pibar L^(p)(pi_t, .), both by enumeration.
+class (branch and bound with the enumeration's answer:
+[`line9_argmax`][gp_rhc.planners.exact.ExactPlanner.line9_argmax]) and line 10
+min_pibar L^(p)(pi_t, .) by enumeration. The posterior on the (s, a, abar) grid is kept
+from one solve to the next and updated by the exact block formula for the points added
+since ([`TrackedPosterior`][gp_rhc.models.grid.TrackedPosterior]).
 
 Discretisation, stated: V and W live on ``state_points`` states spanning the task's
 state box widened by ``state_margin`` on each side, linear between them and constant
