@@ -47,6 +47,7 @@ from gp_rhc.integrity import (
     load_artifact,
 )
 from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
+from gp_rhc.models.base import hyperparameters_of
 from gp_rhc.oracles import oracle_pi_star, score_candidates
 from gp_rhc.planners import make_planner
 from gp_rhc.policies import Population, adversary_policy, agent_policy
@@ -253,7 +254,6 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
     after the next solve."""
     model = algo.model
     plan = algo.last_plan
-    hyper = model.hyperparameters() if hasattr(model, "hyperparameters") else None
     return EpisodeRecord(
         episode=episode,
         config_hash=run_hash,
@@ -263,7 +263,7 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
         beta=algo.beta,
         weight=algo.weight,
         n_data=model.n,
-        hyperparameters=hyper,
+        hyperparameters=hyperparameters_of(model),
         inputs=traj.inputs.reshape(-1, model.input_dim).clone(),
         targets=traj.targets.reshape(-1, algo.task.state_dim).clone(),
         L_pi=algo.policy.lipschitz(),

@@ -15,14 +15,14 @@ Optional keys: ``variants`` (a table of named config overrides, e.g.
 labels its runs in the figures; a variant's ``base`` names another run config to start
 from, relative to the sweep file, whose task and lam it takes unless the sweep lists
 ``tasks`` or ``lams``: one sweep over several worlds; its ``seeds`` replace the
-sweep's), ``figures`` (the figures' folder,
-relative to the working directory; ``out/figures`` by default), ``anchors`` (published
-curves for the paper-style figure: ``[[anchors]] file = "...", label = "...", steps =
-200``), ``audit`` (a table of [`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g.
-``audit = {particles = 8, minmax_iters = 30}`` for a cheaper audit of long horizons, or
-``every = 25`` to audit every 25th episode of a long run) and ``trajectory = true``
-(write the worst-case trajectory of the first RHC-UCRL cell, lowest seed, for the
-trajectory figure: [`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
+sweep's), ``figures`` (the figures' folder, relative to the working directory;
+``out/figures`` by default), ``anchors`` (published curves for the paper-style figure:
+``[[anchors]] file = "...", label = "...", steps = 200``), ``audit`` (a table of
+[`AuditOptions`][gp_rhc.audit.AuditOptions] fields, e.g. ``audit = {particles = 8,
+minmax_iters = 30}`` for a cheaper audit of long horizons, or ``every = 25`` to audit
+every 25th episode of a long run) and ``trajectory = true`` (write the worst-case
+trajectory of the first RHC-UCRL cell, lowest seed, for the trajectory figure:
+[`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
 audited there (exact models). A cell is finished when its folder holds the complete,
@@ -147,7 +147,7 @@ def load_sweep(path: str | Path) -> tuple[list[Cell], dict]:
         vbase = str((path.parent / extra.pop("base")).resolve()) if "base" in extra else base
         vcfg = load_config(vbase) if vbase != base else cfg
         vseeds = _list_of(extra, "seeds", int, path) if "seeds" in extra else seeds
-        extra.pop("seeds", None)
+        extra.pop("seeds", None)  # a cell's seed is its own override
         vtasks = tasks if "tasks" in data else [vcfg.task]
         vlams = lams if "lams" in data else [vcfg.lam]
         for task, algorithm, lam, seed in itertools.product(vtasks, algorithms, vlams, vseeds):

@@ -229,7 +229,7 @@ def test_branch_and_bound_line9_equals_enumerating_every_pair(n):
         model.add_data(Z, task.true_difference(Z))
     options = {"points": 5, "state_points": 21, "action_points": 5, "certify": False}
     planner = make_planner(task, cfg.planner.__class__(kind="exact", options=options), None)
-    for name in ("rhc_ucrl", "rh_ucrl"):
+    for name in ("rhc_ucrl", "rh_ucrl", "nominal"):  # nominal: one adversary, the centre
         p = problem(task, model, name)
         tables = planner.fine.posterior(model)
         worst, _, exits = planner.line9_values(planner.fine, p, tables, planner.agents)

@@ -50,6 +50,12 @@ class DynamicsModel(Protocol):
         ...  # pragma: no cover - protocol
 
 
+def hyperparameters_of(model: DynamicsModel) -> dict[str, torch.Tensor] | None:
+    """The model's hyperparameters (``model.hyperparameters()``: name -> tensor copies),
+    or None for a model that has none to report (the network ensemble)."""
+    return model.hyperparameters() if hasattr(model, "hyperparameters") else None
+
+
 ModelBuilder = Callable[..., DynamicsModel]  # (task, model config, seed) -> model
 
 MODELS: dict[str, ModelBuilder] = {}

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from gp_rhc.models.base import hyperparameters_of
+
 
 class TrackedPosterior:
     """mu and sigma of a model on a fixed product grid, updated incrementally.
@@ -44,7 +46,7 @@ class TrackedPosterior:
                 self.mean, std = model.predict(self.z)
             self.var = std.pow(2)
         self.data = model.Z.clone() if hasattr(model, "posterior_change") else None
-        self.hyper = hyperparameters(model)
+        self.hyper = hyperparameters_of(model)
         return self.mean, self.var.clamp_min(1e-300).sqrt()
 
     def current(self, model) -> bool:
@@ -56,10 +58,5 @@ class TrackedPosterior:
         n = self.data.shape[0]
         if model.n < n or not torch.equal(model.Z[:n], self.data):
             return False
-        old, new = self.hyper, hyperparameters(model)
+        old, new = self.hyper or {}, hyperparameters_of(model) or {}
         return old.keys() == new.keys() and all(torch.equal(old[k], new[k]) for k in old)
-
-
-def hyperparameters(model) -> dict:
-    """The model's hyperparameters (``model.hyperparameters()``), or {} without them."""
-    return model.hyperparameters() if hasattr(model, "hyperparameters") else {}

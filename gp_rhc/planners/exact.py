@@ -361,10 +361,6 @@ class ExactPlanner:
         """
         agents, advs = self.agents, self.line9_advs(problem)
         P, Q = len(agents), len(advs)
-        if Q <= 9:
-            worst, _, exit9 = self.line9_values(grid, problem, tables, agents)
-            i = int(worst.argmax())
-            return i, float(worst[i]), float(exit9[i]), P * Q
         side = round(Q ** (1 / advs.shape[1]))  # the grid's points per parameter
         corner = [0, side - 1]
         seen = torch.zeros(P, Q, dtype=torch.bool)  # pairs solved
@@ -376,7 +372,9 @@ class ExactPlanner:
         } | {Q // 2}
 
         def solve(rows: torch.Tensor, cols: list[int]) -> None:
-            cols = torch.tensor(sorted(cols))
+            if not cols:  # every pair of these rows is solved already
+                return
+            cols = torch.tensor(sorted(cols), dtype=torch.long)
             L_, e_ = self.line9_pairs(grid, problem, tables, agents[rows], advs[cols])
             L[rows[:, None], cols] = L_
             exits[rows[:, None], cols] = e_
@@ -417,7 +415,7 @@ class ExactPlanner:
         """Both lines at one resolution: the chosen parameters, values and grid exit
         (``tables``: the posterior on the grid, computed here if None)."""
         tables = grid.posterior(problem.model) if tables is None else tables
-        i, line9, exit9, pairs = self.line9_argmax(grid, problem, tables)
+        i, line9, exit9, _ = self.line9_argmax(grid, problem, tables)
         pi = self.agents[i]
         J_r, J_u, exit10 = self.values(
             grid, problem, tables, pi.expand(len(self.adversaries), -1), self.adversaries, -1
@@ -430,7 +428,6 @@ class ExactPlanner:
             "line9_L": line9,
             "line10_L": float(L10[j]),
             "grid_exit": max(exit9, float(exit10[j])),
-            "pairs": pairs + len(self.adversaries),
         }
 
     def plan(self, problem: PlanningProblem, policy: BoxPolicy, adversary: BoxPolicy):
