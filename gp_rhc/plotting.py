@@ -623,14 +623,26 @@ def plot_rates(runs: list[RunData], out_dir: Path) -> Path:
     exponent drawn as a dashed line through the series at T/2
     ([`gp_rhc.rates`][gp_rhc.rates]); and, where the runs hold lam = T^kappa families,
     their final R_T and V_T against T with the T^(1/2 + kappa) and T^(1 - kappa) lines.
-    Values <= 0 leave gaps (R_T < 0: the played policies beat pi* while infeasible)."""
+    Values <= 0 leave gaps (R_T < 0: the played policies beat pi* while infeasible). The
+    title says how the numbers could be wrong: the share of episodes in which pi* missed
+    b on the evaluation noise, and the exact planner's resolution gap where it planned."""
     from gp_rhc.rates import QUANTITIES, cumulative, families, rates_table
 
     fixed, by_kappa = families(runs)
     rows = {(r.series, r.quantity): r for r in rates_table(runs)}
+    gaps = [
+        float(row["resolution_gap"]) for r in runs for row in r.rows if row.get("resolution_gap")
+    ]
+    gaps = [g for g in gaps if math.isfinite(g)]
+    missed = 100 * np.mean([oracle_infeasible_share(r) for r in runs])
+    how_wrong = f"pi* missed b in {missed:.0f}% of episodes" + (
+        f"; exact planner's resolution gap median {np.median(gaps):.2g}, max {max(gaps):.2g}"
+        if gaps
+        else ""
+    )
     fig, axes = _subplots(
         len(QUANTITIES) + bool(by_kappa),
-        "Measured rates against thm:1's exponents (dashed: nominal)",
+        f"Measured rates against thm:1's exponents (dashed: nominal)\n{how_wrong}",
     )
     table: list[dict] = []
     for a, q in zip(axes, QUANTITIES, strict=False):
