@@ -291,8 +291,6 @@ class Population(nn.Module):
         return pop
 
     def _group(self, s: torch.Tensor) -> torch.Tensor:
-        if self.members is None:
-            return self._base[0].evaluate(self.theta, s)
         return torch.stack([m(s[k]) for k, m in enumerate(self.members)])
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
@@ -300,6 +298,10 @@ class Population(nn.Module):
             raise ValueError(
                 f"population of {self.K} needs s [m * {self.K}, ...], got {tuple(s.shape)}"
             )
+        if self.members is None:  # all m groups at once: [m, K, ...] -> [K, m, ...]
+            groups = s.reshape(-1, self.K, *s.shape[1:]).movedim(1, 0)
+            out = self._base[0].evaluate(self.theta, groups).movedim(0, 1)
+            return out.reshape(s.shape[0], *out.shape[2:])
         return torch.cat([self._group(g) for g in s.split(self.K)])
 
     def member(self, k: int) -> BoxPolicy:

@@ -7,6 +7,7 @@ from gp_rhc.envs import make
 from gp_rhc.policies import (
     AffinePolicy,
     MLPPolicy,
+    Population,
     RBFPolicy,
     adversary_policy,
     agent_policy,
@@ -53,6 +54,20 @@ def test_vector_roundtrip_and_batched_evaluation():
     for k in range(4):
         pol.set_vector(thetas[k])
         assert torch.allclose(batched[k], pol(x[k]))
+
+
+@pytest.mark.parametrize("index", [1, 2])
+def test_population_runs_member_k_on_rollout_k_of_every_group(index):
+    """Rollout j of s [m*K, ..., d] is member j % K's: checked against each member run
+    alone (the affine class is vectorised over all m groups, the RBF class is not)."""
+    g = torch.Generator().manual_seed(3)
+    pols = [classes()[index].randomize(g, scale=1.5) for _ in range(3)]
+    pop = Population.of(pols)
+    s = torch.randn(4 * 3, 2, 3, generator=g, dtype=torch.float64)  # m = 4 groups of K = 3
+    with torch.no_grad():
+        out = pop(s)
+        for j in range(len(s)):
+            assert torch.allclose(out[j], pols[j % 3](s[j]), atol=1e-14)
 
 
 def test_task_factories_have_the_task_dimensions():

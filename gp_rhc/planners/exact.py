@@ -77,12 +77,13 @@ class Interpolation:
         self.frac = u - i
         rows = (torch.arange(K).reshape(K, *([1] * (s.dim() - 1))) * S).expand_as(i)
         self.index = rows + i
+        self.upper = self.index + 1
 
     def __call__(self, V: torch.Tensor) -> torch.Tensor:
         """The values V [K, S] at the query points, shaped like them."""
         flat = V.reshape(-1)
-        low, high = flat[self.index], flat[self.index + 1]
-        return low + (high - low) * self.frac
+        low, high = flat[self.index], flat[self.upper]
+        return torch.lerp(low, high, self.frac)
 
 
 class RangeBest:
@@ -104,6 +105,7 @@ class RangeBest:
         first, last = first.clamp(0, S - 1), last.clamp(0, S - 1)
         length = (last - first + 1).clamp_min(1)
         self.level = torch.floor(torch.log2(length.to(torch.float64))).long()
+        self.top = int(self.level.max()) if self.level.numel() else 0
         rows = torch.arange(K).reshape(K, *([1] * (first.dim() - 1))) * S
         self.a = rows + first
         self.b = rows + last - (1 << self.level) + 1
@@ -113,7 +115,7 @@ class RangeBest:
         """The best of W [K, S] over each range, [K, M] (``fill`` where a range is empty)."""
         best = torch.maximum if self.sense > 0 else torch.minimum
         levels = [W]
-        while (1 << len(levels)) <= self.S:
+        while len(levels) <= self.top:  # the longest range needs levels 0..top
             prev, span = levels[-1], 1 << (len(levels) - 1)
             nxt = prev.clone()
             nxt[:, : self.S - span] = best(prev[:, : self.S - span], prev[:, span:])
@@ -145,6 +147,20 @@ class Resolution:
         self.xi = torch.tensor(xi, dtype=torch.float64)
         self.w = torch.tensor(w / w.sum(), dtype=torch.float64)
         self.tracked: TrackedPosterior | None = None
+
+    def expectation(self, noise_std: float) -> torch.Tensor:
+        """The matrix E [S, S] with (V E)_j = E_w V(x_j + R w), w ~ N(0, 1), for V
+        piecewise linear on the grid (constant beyond its ends) and the expectation by
+        Gauss-Hermite: column j holds the interpolation weights of x_j + R xi_q, times w_q."""
+        S = len(self.x)
+        u = ((self.x[:, None] + noise_std * self.xi - self.x0) / self.dx).clamp(0.0, S - 1.0)
+        i = u.floor().clamp(max=S - 2).long()  # [S, Q]
+        f = u - i
+        E = torch.zeros(S, S, dtype=torch.float64)
+        cols = torch.arange(S)[:, None].expand_as(i)
+        E.index_put_((i, cols), (1 - f) * self.w, accumulate=True)
+        E.index_put_((i + 1, cols), f * self.w, accumulate=True)
+        return E
 
     def posterior(self, model) -> tuple[torch.Tensor, torch.Tensor]:
         """mu and sigma on the grid of (s, a, abar), each [S, A, A]: the model's posterior,
@@ -280,30 +296,27 @@ class ExactPlanner:
         pi, pibar = self.actions("agent", agents, x), self.actions("adversary", adversaries, x)
         mu, sigma = (grid.at_actions(t, pi, pibar) for t in tables)  # [K, S]
         s, a, abar = x.expand_as(pi)[..., None], pi[..., None], pibar[..., None]
-        g = {"r": task.r(s, a, abar), "u": task.u(s, a, abar)}  # [K, S]
+        # rows 0..K-1 carry the reward r, rows K..2K-1 the utility u: one DP for both
+        reward = torch.cat([task.r(s, a, abar), task.u(s, a, abar)])  # [2K, S]
         beta = problem.beta if problem.variant.hallucinate else 0.0
         # the hallucinated next state before the noise ranges over [lo, hi]
         lo, hi = x + mu - beta * sigma, x + mu + beta * sigma  # [K, S]
         K, S = pi.shape
-        at_lo = Interpolation(K, S, grid.x0, grid.dx, lo)
-        at_hi = Interpolation(K, S, grid.x0, grid.dx, hi)
-        first = torch.ceil((lo - grid.x0) / grid.dx - 1e-12).long()  # nodes inside [lo, hi]
-        last = torch.floor((hi - grid.x0) / grid.dx + 1e-12).long()
-        inside = RangeBest(K, S, first, last, sense)
-        u = ((x[:, None] + task.noise_std * grid.xi - grid.x0) / grid.dx).clamp(0.0, S - 1.0)
-        i = u.floor().clamp(max=S - 2).long()  # [S, Q]: the noise's nodes, the same for all
-        f = u - i
+        lo2, hi2 = lo.repeat(2, 1), hi.repeat(2, 1)
+        at_lo = Interpolation(2 * K, S, grid.x0, grid.dx, lo2)
+        at_hi = Interpolation(2 * K, S, grid.x0, grid.dx, hi2)
+        first = torch.ceil((lo2 - grid.x0) / grid.dx - 1e-12).long()  # nodes inside [lo, hi]
+        last = torch.floor((hi2 - grid.x0) / grid.dx + 1e-12).long()
+        inside = RangeBest(2 * K, S, first, last, sense)
+        expect = grid.expectation(task.noise_std)  # [S, S]
         pick = torch.maximum if sense > 0 else torch.minimum
-        out = {}
-        for name, reward in g.items():
-            V = torch.zeros_like(reward)
-            for _ in range(task.horizon):
-                # W(y) = E_w V(y + R w), on the nodes (Gauss-Hermite), piecewise linear
-                W = (V[:, i] * (1 - f) + V[:, i + 1] * f) @ grid.w  # [K, S]
-                V = reward + pick(pick(at_lo(W), at_hi(W)), inside(W))
-            out[name] = self.start_value(V, grid)
+        V = torch.zeros_like(reward)
+        for _ in range(task.horizon):
+            W = V @ expect  # W(y) = E_w V(y + R w) on the nodes, [2K, S]
+            V = reward + pick(pick(at_lo(W), at_hi(W)), inside(W))
+        J_r, J_u = self.start_value(V, grid).split(K)
         exit_share = ((lo < grid.x[0]) | (hi > grid.x[-1])).to(torch.float64).mean(-1)
-        return out["r"], out["u"], exit_share
+        return J_r, J_u, exit_share
 
     def start_value(self, V: torch.Tensor, grid: Resolution) -> torch.Tensor:
         """J = E V_0(s_0) [K]: at s_0, or averaged over 9 points of a wide initial box."""
