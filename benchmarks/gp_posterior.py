@@ -107,10 +107,14 @@ def posterior_rows(sizes=(250, 1000, 4000)) -> list[dict]:
     return rows
 
 
-def incremental_vs_refit(n: int = 2000, H: int = 50, repeats: int = 3) -> dict:
-    """Episode n -> n + H as in a run: the model reached n by earlier episodes of H."""
+def incremental_vs_refit(n: int = 2000, H: int = 50, repeats: int = 7) -> dict:
+    """Episode n -> n + H as in a run (the model reached n by earlier episodes of H),
+    against a refit on the same n + H points. The two are timed in alternation, one of
+    each per repeat, so that a burst of load from other processes (the incremental add
+    is memory-bound, the refit compute-bound) falls on both; medians of ``repeats``."""
     Z, Y, _ = make_data(n + H, seed=1)
-    t_inc = []
+    t_inc, t_ref = [], []
+    model_for(Z, Y)  # warm: the first factorisation of a process pays its page faults
     for _ in range(repeats):
         model = model_for(Z[: n - 4 * H], Y[: n - 4 * H])
         for start in range(n - 4 * H, n, H):  # earlier episodes
@@ -118,8 +122,17 @@ def incremental_vs_refit(n: int = 2000, H: int = 50, repeats: int = 3) -> dict:
         t0 = time.perf_counter()
         model.add_data(Z[n:], Y[n:])
         t_inc.append(time.perf_counter() - t0)
-    t_ref, _ = timed(lambda: model_for(Z, Y), repeats)
-    return {"n": n, "H": H, "incremental_s": statistics.median(t_inc), "refit_s": t_ref}
+        t0 = time.perf_counter()
+        model_for(Z, Y)
+        t_ref.append(time.perf_counter() - t0)
+    ratios = sorted(r / i for r, i in zip(t_ref, t_inc, strict=True))
+    return {
+        "n": n,
+        "H": H,
+        "incremental_s": statistics.median(t_inc),
+        "refit_s": statistics.median(t_ref),
+        "ratio_range": (ratios[0], ratios[-1]),
+    }
 
 
 def peak_memory_child(n: int) -> None:
@@ -169,7 +182,9 @@ def main() -> None:
     inc = incremental_vs_refit()
     print(
         f"\nadd one episode (H = {inc['H']}) at n = {inc['n']}: incremental "
-        f"{inc['incremental_s']:.4f} s, refit {inc['refit_s']:.4f} s"
+        f"{inc['incremental_s']:.4f} s, refit {inc['refit_s']:.4f} s (medians of "
+        f"alternating repeats; per-repeat ratio {inc['ratio_range'][0]:.1f} to "
+        f"{inc['ratio_range'][1]:.1f})"
     )
     print(
         f"peak RSS of the exact path at n = {mem['n']}: {mem['peak_rss_mib']:.0f} MiB "

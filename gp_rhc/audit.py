@@ -11,7 +11,9 @@ lemmas' couplings hold pathwise), and evaluates:
 - ``transition_bind``: ||f(s, pi(s), pibar(s)) - f(s', ...)|| <= L_f sqrt(1 + L_pi^2 +
   L_pibar^2) ||s - s'|| on the pairs (s_h, s~_h) of true and hallucinated states;
 - ``reward_bind`` / ``utility_bind``: |J_g(f) - J_g(f~)| <= L_g sqrt(...) sum_h E||s_h -
-  s~_h||, for every eta of the episode's solves;
+  s~_h||, for every eta of the episode's solves (where the planner recorded none, the
+  exact planner's tabular eta, for eta = 0 and the constant corner etas:
+  [`fixed_etas`][gp_rhc.audit.fixed_etas]);
 - ``state_bind``: ||s_h - s~_h|| <= 2 beta ((1 + L_f + 2 beta L_sigma) sqrt(...))^{h-1}
   sum_{h' < h} ||sigma(s_h', ...)||, per particle and step;
 - ``calibration``: max_j |f_j(z) - s_j - mu_j(z)| / (beta sigma_j(z)) <= 1 on the visited
@@ -44,6 +46,7 @@ import torch
 from gp_rhc import bounds
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash
+from gp_rhc.policies import eta_policy
 from gp_rhc.records import EpisodeRecord, model_data, read_records
 from gp_rhc.seeding import AUDIT_STREAM, TRAJECTORY_STREAM, generator
 from gp_rhc.solvers import Player, best_response, gradient_play, hallucinated_value
@@ -203,6 +206,21 @@ def standardized_errors_of(task, model, Z: torch.Tensor) -> torch.Tensor:
         return (task.true_difference(Z) - mu) / sigma
 
 
+def fixed_etas(task) -> dict:
+    """The etas the binding lemmas are checked with where the planner recorded none (the
+    exact planner's eta is a table per step and state, not a policy): eta = 0 (the mean
+    model) and the constant etas at the corners of [-1, 1]^p (tanh(3) = 0.995 of the
+    way), the hallucinated paths that stray furthest. lem:transition_bind to
+    lem:state_bind hold for every eta, so these are checks of the lemmas, not of the
+    planner's eta; ``{"eta = 0": eta, "eta = corner 0": eta, ...}``."""
+    template = eta_policy(task)
+    etas = {"eta = 0": template}
+    for k, theta in enumerate(template.corner_vectors()):
+        etas[f"eta = corner {k}"] = copy.deepcopy(template)
+        etas[f"eta = corner {k}"].set_vector(theta)
+    return etas
+
+
 def audit_episode(
     task, cfg, b, rec: EpisodeRecord, model, run_constants, row_csv, opts, gen
 ) -> list[dict]:
@@ -229,7 +247,7 @@ def audit_episode(
     hm = HallucinatedModel(task, model, beta, noise)
     bind_lemmas = ("transition_bind", "reward_bind", "utility_bind", "state_bind")
     worst = {k: (-math.inf, None, None) for k in bind_lemmas}  # (log10 ratio, eta, value)
-    for name, eta in rec.etas().items():
+    for name, eta in (rec.etas() or fixed_etas(task)).items():
         with torch.no_grad():
             Q = rollout_path(task, pi, pibar, hm.step(eta), noise)
             D = (P.states - Q.states).norm(dim=-1)  # [n, H+1]
@@ -255,8 +273,7 @@ def audit_episode(
     for lemma, (ratio, name, value) in worst.items():
         note = f"worst over etas: {name}, {opts.particles} particles"
         if name is None:
-            why = "a Lipschitz constant is unknown" if rec.etas() else "no etas recorded"
-            rows.append(_unknown(t, lemma, why))
+            rows.append(_unknown(t, lemma, "a Lipschitz constant is unknown"))
         elif isinstance(value, tuple):  # |J_g - J~_g| <= H: a right side >= H cannot fail
             rows.append(_row(t, lemma, value[0], value[1], note, lhs_max=float(H)))
         else:  # a ratio of norms, per pair or per step: no a priori largest left side
@@ -305,9 +322,9 @@ def _algorithm_rows(task, b, rec, hm, sigma_sum, P, K, row_csv, opts, gen) -> li
     rows = []
     if lam <= 0:
         rows.append(_unknown(t, "opt_viol_bound", "lam = 0: the lemma needs lam > 0"))
-    elif (eta_u := rec.eta("line9", "u")) is None:
-        rows.append(_unknown(t, "opt_viol_bound", "no eta recorded for the start"))
-    else:
+    else:  # started from the played eta, or from eta = 0 where none was recorded
+        eta_u = rec.eta("line9", "u")
+        eta_u = fixed_etas(task)["eta = 0"] if eta_u is None else eta_u
         J_opt = min_optimistic_utility(hm, rec.policy, rec.adversary, eta_u, opts, gen)
         rows.append(
             _row(

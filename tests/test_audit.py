@@ -71,6 +71,27 @@ def test_understated_beta_is_flagged(tmp_path):
         assert table[lemma]["holds"] == "yes"
 
 
+EXACT = {"kind": "exact", "options": {"points": 5, "state_points": 31, "action_points": 11}}
+
+
+@pytest.mark.parametrize("beta", [None, 0.02])
+def test_exact_planner_runs_are_audited_with_fixed_etas(tmp_path, beta):
+    """The exact planner records no eta (its eta is a DP table): the binding lemmas are
+    checked with eta = 0 and the corner etas instead of being left unknown. They hold on
+    the calibrated run, and lem:state_bind fails with an understated beta (0.02)."""
+    over = {} if beta is None else {"beta": {"schedule": "constant", "value": beta}}
+    table, rows, _ = audited(tmp_path / "run", planner=EXACT, episodes=3, **over)
+    binding = ("transition_bind", "reward_bind", "utility_bind", "state_bind")
+    for lemma in (*binding, "opt_viol_bound"):
+        assert table[lemma]["holds"] != "unknown", (lemma, table[lemma])
+    notes = {r["note"] for r in rows if r["lemma"] == "state_bind"}
+    assert all("eta = " in n for n in notes), notes
+    if beta is None:
+        assert all(table[lemma]["holds"] == "yes" for lemma in binding)
+    else:
+        assert table["state_bind"]["holds"].startswith("NO")
+
+
 def test_a_right_side_above_the_largest_left_side_is_vacuous(tmp_path):
     """lem:opt_viol_bound's right side is c R_max / lam = 2 H / lam; its left side
     [b - J]_+ is at most b. With H = 5, lam = 5 and b = 2 the right side is 2 >= b: the
