@@ -99,10 +99,14 @@ def _gp(cls, task, m, seed: int, **extra):
 
 
 def exact_gp(task, m, seed: int):
-    """The exact GP, with a task's known prior mean (the RKHS world's -mean_decay s)."""
+    """The exact GP, with a task's known prior mean (the RKHS world's -mean_decay s); with
+    the linear kernel, computed in weight space
+    ([`LinearGPModel`][gp_rhc.models.linear.LinearGPModel]: the same posterior)."""
     from gp_rhc.models.exact import ExactGPModel
+    from gp_rhc.models.linear import LinearGPModel
 
-    return _gp(ExactGPModel, task, m, seed, mean=task.mean_function)
+    cls = LinearGPModel if m.kernel == "linear" else ExactGPModel
+    return _gp(cls, task, m, seed, mean=task.mean_function)
 
 
 def sparse_gp(task, m, seed: int):

@@ -45,7 +45,7 @@ class TrackedPosterior:
             with torch.no_grad():
                 self.mean, std = model.predict(self.z)
             self.var = std.pow(2)
-        self.data = model.Z.clone() if hasattr(model, "posterior_change") else None
+        self.data = model.Z.clone() if _updatable(model) else None
         self.hyper = hyperparameters_of(model)
         return self.mean, self.var.clamp_min(1e-300).sqrt()
 
@@ -53,10 +53,16 @@ class TrackedPosterior:
         """True when the stored values can be brought up to date by the block update: the
         model has it, keeps the data the values cover as its first rows, and has the same
         hyperparameters."""
-        if self.data is None or not hasattr(model, "posterior_change"):
+        if self.data is None or not _updatable(model):
             return False
         n = self.data.shape[0]
         if model.n < n or not torch.equal(model.Z[:n], self.data):
             return False
         old, new = self.hyper or {}, hyperparameters_of(model) or {}
         return old.keys() == new.keys() and all(torch.equal(old[k], new[k]) for k in old)
+
+
+def _updatable(model) -> bool:
+    """Whether the model offers the block update (a model may set it to None where a full
+    predict is cheaper, as the weight-space linear GP does)."""
+    return getattr(model, "posterior_change", None) is not None
