@@ -22,7 +22,7 @@ class GridMeanPlanner:
         self.values = torch.linspace(-span, span, points, dtype=torch.float64).tolist()
 
     def hallucination(self):
-        return None  # no eta policies: the audit's rows that need them say "unknown"
+        return None  # no eta policies: the audit checks the lemmas with fixed etas
 
     def plan(self, problem, policy, adversary):
         task = problem.task

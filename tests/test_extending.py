@@ -84,8 +84,10 @@ def test_a_planner_in_one_file_with_its_own_ledger_column_and_audit(plugin, tmp_
     rows, _ = audit_run(tmp_path / "run", AuditOptions(particles=2, minmax_iters=3))
     table = {r["lemma"]: r for r in summarize(rows)}
     assert table["calibration"]["episodes"] == 2  # computed from the records alone
-    # no etas: the rows that need them say so instead of guessing
-    assert table["reward_bind"]["holds"] == "unknown"
+    # no etas: the binding lemmas are checked with eta = 0 and the corner etas
+    assert table["reward_bind"]["holds"] in ("yes", "vacuous")
+    notes = {r["note"] for r in rows if r["lemma"] == "reward_bind"}
+    assert notes and all("eta = " in n for n in notes)
     with pytest.raises(ValueError, match="planner.options.*no option.*'bogus'"):
         load_config(TINY, planner={"kind": "grid_mean", "options": {"bogus": 1}})
 
