@@ -324,7 +324,7 @@ def _algorithm_rows(task, b, rec, hm, sigma_sum, P, K, row_csv, opts, gen) -> li
         rows.append(_unknown(t, "opt_viol_bound", "lam = 0: the lemma needs lam > 0"))
     else:  # started from the played eta, or from eta = 0 where none was recorded
         eta_u = rec.eta("line9", "u")
-        eta_u = fixed_etas(task)["eta = 0"] if eta_u is None else eta_u
+        eta_u = eta_policy(task) if eta_u is None else eta_u  # eta_policy's start: eta = 0
         J_opt = min_optimistic_utility(hm, rec.policy, rec.adversary, eta_u, opts, gen)
         rows.append(
             _row(

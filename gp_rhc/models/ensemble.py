@@ -21,7 +21,7 @@ import math
 import torch
 from torch import nn
 
-from gp_rhc.models.exact import check_data
+from gp_rhc.models.exact import check_data, check_query
 from gp_rhc.validation import require_int
 
 
@@ -110,11 +110,7 @@ class EnsembleModel:
     def predict(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Ensemble mean and epistemic std (spread of the members' means), [..., p];
         differentiable in ``z``. Before any data: zero mean, unit std."""
-        if not isinstance(z, torch.Tensor) or z.shape[-1:] != (self.input_dim,):
-            shape = tuple(z.shape) if isinstance(z, torch.Tensor) else type(z).__name__
-            raise ValueError(f"`z` must have shape [..., {self.input_dim}], got {shape}")
-        batch = z.shape[:-1]
-        zf = z.reshape(-1, self.input_dim).to(torch.float64)
+        zf, batch = check_query(z, self.input_dim), z.shape[:-1]
         if self._scale is None:
             zero = zf[:, :1] * 0.0  # keeps the graph to z
             mean = zero.expand(-1, self.output_dim)

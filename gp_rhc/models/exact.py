@@ -42,6 +42,15 @@ def check_data(Z: torch.Tensor, Y: torch.Tensor, input_dim: int, output_dim: int
     return Z.detach().to(torch.float64), Y.detach().to(torch.float64)
 
 
+def check_query(z: torch.Tensor, input_dim: int) -> torch.Tensor:
+    """Validate prediction inputs z [..., d]; returns them flattened, [M, d] float64 (the
+    caller reshapes its outputs to ``z.shape[:-1]``)."""
+    if not isinstance(z, torch.Tensor) or z.shape[-1:] != (input_dim,):
+        shape = tuple(z.shape) if isinstance(z, torch.Tensor) else type(z).__name__
+        raise ValueError(f"`z` must have shape [..., {input_dim}], got {shape}")
+    return z.reshape(-1, input_dim).to(torch.float64)
+
+
 class _GPyTorchExact(gpytorch.models.ExactGP):
     """gpytorch's batch ExactGP over the same kernel: used for fitting and cross-checks."""
 
@@ -217,11 +226,7 @@ class ExactGPModel:
         Exact (cached Cholesky, triangular solves) and differentiable in ``z``. The std
         is epistemic only; the noise variance is ``self.noise``.
         """
-        if not isinstance(z, torch.Tensor) or z.shape[-1:] != (self.input_dim,):
-            shape = tuple(z.shape) if isinstance(z, torch.Tensor) else type(z).__name__
-            raise ValueError(f"`z` must have shape [..., {self.input_dim}], got {shape}")
-        batch = z.shape[:-1]
-        zf = z.reshape(-1, self.input_dim).to(torch.float64)
+        zf, batch = check_query(z, self.input_dim), z.shape[:-1]
         prior_var = evaluate(self.kernel, zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
         mean = self.prior_mean(zf)
         if self.L is None:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from gp_rhc.models.exact import ExactGPModel, check_data
+from gp_rhc.models.exact import ExactGPModel, check_data, check_query
 
 
 class LinearGPModel(ExactGPModel):
@@ -81,11 +81,7 @@ class LinearGPModel(ExactGPModel):
 
     def predict(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Latent posterior mean and std at z [..., d], each [..., p], differentiable in z."""
-        if not isinstance(z, torch.Tensor) or z.shape[-1:] != (self.input_dim,):
-            shape = tuple(z.shape) if isinstance(z, torch.Tensor) else type(z).__name__
-            raise ValueError(f"`z` must have shape [..., {self.input_dim}], got {shape}")
-        batch = z.shape[:-1]
-        zf = z.reshape(-1, self.input_dim).to(torch.float64)  # [M, d]
+        zf, batch = check_query(z, self.input_dim), z.shape[:-1]  # [M, d]
         mean = self.prior_mean(zf) + zf @ self._wbar.T  # [M, p]
         rhs = zf.T.expand(self.output_dim, -1, -1)  # [p, d, M]
         v = torch.linalg.solve_triangular(self._LA, rhs, upper=False)  # L_A^{-1} z

@@ -17,7 +17,7 @@ from __future__ import annotations
 import gpytorch
 import torch
 
-from gp_rhc.models.exact import ExactGPModel, check_data, exact_settings
+from gp_rhc.models.exact import ExactGPModel, check_data, check_query, exact_settings
 from gp_rhc.validation import require_int
 
 
@@ -74,10 +74,7 @@ class SparseGPModel(ExactGPModel):
         """Latent VFE posterior mean and std [..., p]; differentiable in ``z``."""
         if self._sgpr is None:
             return super().predict(z)
-        if not isinstance(z, torch.Tensor) or z.shape[-1:] != (self.input_dim,):
-            raise ValueError(f"`z` must have shape [..., {self.input_dim}]")
-        batch = z.shape[:-1]
-        zf = z.reshape(-1, self.input_dim).to(torch.float64)
+        zf, batch = check_query(z, self.input_dim), z.shape[:-1]
         p, M = self.output_dim, zf.shape[0]
         with exact_settings(self.n), gpytorch.settings.sgpr_diagonal_correction(True):
             post = self._sgpr(zf.expand(p, M, self.input_dim))
