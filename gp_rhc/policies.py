@@ -127,29 +127,89 @@ class AffinePolicy(BoxPolicy):
 
 
 class RBFPolicy(BoxPolicy):
-    """g(x) = W phi(x) + c, phi_i(x) = exp(-||x - c_i||^2 / 2 l^2) on fixed centres."""
+    """g(x) = W phi(x) + c, phi_i(x) = exp(-d(x, c_i)^2 / 2) on fixed centres c_i.
+
+    d(x, c)^2 = sum_k delta_k^2 / l_k^2 with delta_k = x_k - c_k, or, for the inputs listed
+    in ``periodic`` (angles), the chord delta_k = 2 sin((x_k - c_k) / 2) of the unit
+    circle, so that the policy is 2 pi-periodic in them (an unwrapped pendulum angle and
+    the same angle a turn later get the same action). The chord is 1-Lipschitz in x_k,
+    so the Lipschitz bound is the Euclidean one.
+
+    Args:
+        input_dim: d.
+        low, high: the action box.
+        centers: [m, d].
+        lengthscale: l, one number or [d] (per input).
+        periodic: indices of the angle inputs (default none).
+    """
 
     def __init__(
-        self, input_dim: int, low, high, centers: torch.Tensor, lengthscale: float
+        self,
+        input_dim: int,
+        low,
+        high,
+        centers,
+        lengthscale: float | Sequence[float],
+        periodic: Sequence[int] = (),
     ) -> None:
         super().__init__(input_dim, low, high)
         centers = torch.as_tensor(centers, dtype=torch.float64)
         if centers.dim() != 2 or centers.shape[1] != input_dim:
             raise ValueError(f"`centers` must be [m, {input_dim}], got {tuple(centers.shape)}")
+        ls = torch.as_tensor(lengthscale, dtype=torch.float64).reshape(-1)
+        if ls.numel() not in (1, input_dim) or not (ls > 0).all():
+            raise ValueError(
+                f"`lengthscale` must be positive, one number or [{input_dim}], got {lengthscale!r}"
+            )
+        periodic = sorted({int(k) for k in periodic})
+        if any(not 0 <= k < input_dim for k in periodic):
+            raise ValueError(f"`periodic` must index inputs 0..{input_dim - 1}, got {periodic}")
         self.register_buffer("centers", centers)
-        self.lengthscale = float(lengthscale)
-        self.options = {"centers": centers.tolist(), "lengthscale": self.lengthscale}
+        # derived from the options, so not in the state dict (records keep the options)
+        inv = 1.0 / ls.expand(input_dim).clone()
+        self.register_buffer("inv_lengthscale", inv, persistent=False)
+        angle = torch.zeros(input_dim, dtype=torch.bool)
+        angle[periodic] = True
+        self.register_buffer("angle", angle, persistent=False)
+        self.options = {
+            "centers": centers.tolist(),
+            "lengthscale": ls.tolist() if ls.numel() > 1 else float(ls),
+            "periodic": periodic,
+        }
         self.W = nn.Parameter(torch.zeros(self.output_dim, len(centers), dtype=torch.float64))
         self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
 
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """phi(x) [..., m] on inputs [..., d]."""
+        delta = x.unsqueeze(-2) - self.centers
+        delta = torch.where(self.angle, 2.0 * torch.sin(0.5 * delta), delta)
+        return torch.exp(-0.5 * (delta * self.inv_lengthscale).pow(2).sum(-1))
+
     def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
-        d2 = (x.unsqueeze(-2) - self.centers).pow(2).sum(-1)
-        return torch.exp(-0.5 * d2 / self.lengthscale**2) @ self.W.T + self.c
+        return self.features(x) @ self.W.T + self.c
+
+    def evaluate(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The policy at K parameter vectors at once: theta [K, P] (layout of
+        [`vector`][gp_rhc.policies.BoxPolicy.vector]: W row-major, then c), x [K, ..., d]
+        -> [K, ..., q]."""
+        K, q, m = theta.shape[0], self.output_dim, self.centers.shape[0]
+        W = theta[:, : q * m].reshape(K, q, m)
+        c = theta[:, q * m :]
+        phi = self.features(x).reshape(K, -1, m)
+        pre = phi @ W.transpose(-1, -2) + c[:, None, :]
+        pre = pre.reshape(*x.shape[:-1], q)
+        return self.box_mid + self.box_half * torch.tanh(pre)
 
     def lipschitz(self) -> float:
-        """||diag(half) W||_2 * sqrt(m) e^{-1/2} / l (Frobenius bound on the feature Jacobian)."""
+        """||diag(half) W||_2 * sqrt(m) e^{-1/2} / min l (Frobenius bound on the feature
+        Jacobian: |d phi_i / dx| <= e^{-1/2} / min l)."""
         m = self.centers.shape[0]
-        return self._scaled_norm(self.W) * math.sqrt(m) * math.exp(-0.5) / self.lengthscale
+        return (
+            self._scaled_norm(self.W)
+            * math.sqrt(m)
+            * math.exp(-0.5)
+            * float(self.inv_lengthscale.max())
+        )
 
 
 class MLPPolicy(BoxPolicy):
@@ -218,9 +278,25 @@ def make_policy(kind: str, input_dim: int, low, high, **kw) -> BoxPolicy:
     return POLICY_CLASSES[kind](input_dim, low, high, **kw)
 
 
+def rbf_options(task, centers: int = 100, seed: int = 0) -> dict:
+    """Default options of an RBF policy on ``task``'s states: ``centers`` points of a
+    scrambled Sobol sequence (seeded) over the state box, the task's angles
+    (``task.angles``) periodic with their centres in [-pi, pi), and per input the
+    lengthscale width / centers^(1/d) (the spacing of a grid of as many points)."""
+    require_int("centers", centers)
+    low, high = task.state_low.clone(), task.state_high.clone()
+    angles = list(getattr(task, "angles", ()))
+    low[angles], high[angles] = -math.pi, math.pi
+    sobol = torch.quasirandom.SobolEngine(task.state_dim, scramble=True, seed=seed)
+    points = low + (high - low) * sobol.draw(centers, dtype=torch.float64)
+    spacing = (high - low) / centers ** (1.0 / task.state_dim)
+    return {"centers": points, "lengthscale": spacing.tolist(), "periodic": angles}
+
+
 def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
     """pi: S -> A for ``task``, reading only the state components the task's agent
-    observes (``task.agent_features``; all by default)."""
+    observes (``task.agent_features``; all by default). The RBF class without options
+    gets [`rbf_options`][gp_rhc.policies.rbf_options]."""
     seen = getattr(task, "agent_features", None)
     if seen is not None:
         if kind != "affine":
@@ -229,6 +305,8 @@ def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
                 f'and only the affine class reads a subset; set `planner.policy = "affine"`'
             )
         kw.setdefault("features", list(seen))
+    if kind == "rbf" and "centers" not in kw:
+        kw = {**rbf_options(task), **kw}
     return make_policy(kind, task.state_dim, task.action_low, task.action_high, **kw)
 
 
@@ -270,7 +348,7 @@ class Population(nn.Module):
             thetas[keep:] = spread * torch.randn(
                 K - keep, thetas.shape[1], generator=generator, dtype=torch.float64
             )
-        if isinstance(policy, AffinePolicy):
+        if hasattr(policy, "evaluate"):  # a vectorised class (affine, RBF)
             self.theta = nn.Parameter(thetas)
             self.members = None
         else:

@@ -26,10 +26,11 @@ def classes():
         AffinePolicy(3, LOW, HIGH, features=[1]),
         RBFPolicy(3, LOW, HIGH, centers=centers, lengthscale=0.4),
         MLPPolicy(3, LOW, HIGH, hidden=(8, 8)),
+        RBFPolicy(3, LOW, HIGH, centers=centers, lengthscale=[0.3, 0.6, 1.0], periodic=[1]),
     ]
 
 
-@pytest.mark.parametrize("index", range(4))
+@pytest.mark.parametrize("index", range(5))
 def test_outputs_stay_in_the_box_and_lipschitz_bound_holds(index):
     pol = classes()[index].randomize(torch.Generator().manual_seed(index), scale=2.0)
     g = torch.Generator().manual_seed(10 + index)
@@ -44,10 +45,14 @@ def test_outputs_stay_in_the_box_and_lipschitz_bound_holds(index):
     assert slope > 1e-3 * L or index == 1
 
 
-def test_vector_roundtrip_and_batched_evaluation():
-    pol = AffinePolicy(3, LOW, HIGH, features=[0, 2]).randomize(torch.Generator().manual_seed(1))
+@pytest.mark.parametrize("index", [None, 4])
+def test_vector_roundtrip_and_batched_evaluation(index):
+    """evaluate(thetas, x)[k] is the policy with parameters thetas[k] (affine and RBF)."""
+    g = torch.Generator().manual_seed(1)
+    pol = AffinePolicy(3, LOW, HIGH, features=[0, 2]) if index is None else classes()[index]
+    pol.randomize(g)
     v = pol.vector()
-    assert v.numel() == 2 * 2 + 2
+    assert v.numel() == (2 * 2 + 2 if index is None else 2 * 6 + 2)
     x = torch.randn(4, 5, 3, dtype=torch.float64)
     thetas = torch.stack([v, 2 * v, -v, torch.zeros_like(v)])
     batched = pol.evaluate(thetas, x)
@@ -56,10 +61,10 @@ def test_vector_roundtrip_and_batched_evaluation():
         assert torch.allclose(batched[k], pol(x[k]))
 
 
-@pytest.mark.parametrize("index", [1, 2])
+@pytest.mark.parametrize("index", [1, 2, 4])
 def test_population_runs_member_k_on_rollout_k_of_every_group(index):
     """Rollout j of s [m*K, ..., d] is member j % K's: checked against each member run
-    alone (the affine class is vectorised over all m groups, the RBF class is not)."""
+    alone (the affine and RBF classes are vectorised over all m groups, the MLP is not)."""
     g = torch.Generator().manual_seed(3)
     pols = [classes()[index].randomize(g, scale=1.5) for _ in range(3)]
     pop = Population.of(pols)
@@ -90,3 +95,43 @@ def test_bad_policy_construction_and_inputs():
         AffinePolicy(2, [-1.0], [1.0])(torch.zeros(3))
     with pytest.raises(ValueError, match="parameter vector must have 3 entries"):
         AffinePolicy(2, [-1.0], [1.0]).set_vector(torch.zeros(2))
+
+
+def test_periodic_rbf_policy_is_periodic_in_its_angles_only():
+    """A turn of the periodic input leaves the action unchanged; a turn of another input,
+    or of the same input in the Euclidean class, changes it."""
+    g = torch.Generator().manual_seed(4)
+    centers = torch.rand(6, 3, generator=g, dtype=torch.float64) * 2 - 1
+    periodic = RBFPolicy(3, LOW, HIGH, centers=centers, lengthscale=0.5, periodic=[1])
+    euclid = RBFPolicy(3, LOW, HIGH, centers=centers, lengthscale=0.5)
+    for pol in (periodic, euclid):
+        pol.randomize(torch.Generator().manual_seed(5), scale=2.0)
+    x = torch.rand(50, 3, generator=g, dtype=torch.float64) * 2 - 1
+    turn = torch.tensor([0.0, 2 * torch.pi, 0.0], dtype=torch.float64)
+    with torch.no_grad():
+        assert torch.allclose(periodic(x + turn), periodic(x), atol=1e-12)
+        assert (periodic(x + turn.roll(1)) - periodic(x)).abs().max() > 1e-2
+        assert (euclid(x + turn) - euclid(x)).abs().max() > 1e-2
+
+
+def test_default_rbf_agent_covers_the_state_box_with_periodic_angles():
+    """`agent_policy(task, "rbf")` (what `planner.policy = "rbf"` builds): centres in the
+    state box (angles in [-pi, pi)), the pendulum's angle periodic, a record round trip."""
+    from gp_rhc.policies import policy_from_record, policy_record
+
+    task = make("pendulum", variant="paper_code")
+    pol = agent_policy(task, "rbf").randomize(torch.Generator().manual_seed(0))
+    assert pol.options["periodic"] == [0] and pol.centers.shape == (100, 2)
+    assert (pol.centers[:, 0].abs() <= torch.pi).all()
+    assert (pol.centers[:, 1].abs() <= task.state_high[1]).all()
+    assert pol.centers[:, 1].std() > 0.2 * task.state_high[1]  # spread, not clustered
+    x = torch.tensor([[0.3, 1.0]], dtype=torch.float64)
+    copy = policy_from_record(policy_record(pol))
+    with torch.no_grad():
+        assert torch.equal(copy(x), pol(x))
+        assert torch.allclose(pol(x + torch.tensor([2 * torch.pi, 0.0])), pol(x), atol=1e-12)
+    assert make_policy("rbf", 2, [-1.0], [1.0], centers=[[0.0, 0.0]], lengthscale=[1.0, 2.0])
+    with pytest.raises(ValueError, match="lengthscale"):
+        make_policy("rbf", 2, [-1.0], [1.0], centers=[[0.0, 0.0]], lengthscale=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="periodic"):
+        make_policy("rbf", 2, [-1.0], [1.0], centers=[[0.0, 0.0]], lengthscale=1.0, periodic=[2])

@@ -78,6 +78,9 @@ class Task:
     """
 
     name: str = "task"
+    #: indices of the state components that are angles (2 pi-periodic in f, r and u);
+    #: periodic policy features read them (``gp_rhc.policies.rbf_options``)
+    angles: tuple[int, ...] = ()
 
     def _setup(
         self,

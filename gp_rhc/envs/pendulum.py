@@ -70,6 +70,7 @@ class PendulumTask(Task):
     """Pendulum swing-up against an adversary perturbing angle and angular velocity."""
 
     name = "pendulum"
+    angles = (0,)
 
     def __init__(
         self,

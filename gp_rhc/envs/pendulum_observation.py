@@ -46,6 +46,7 @@ class PendulumObservationTask(PendulumTask):
 
     name = "pendulum_observation"
     agent_features = (0, 1)
+    angles = (0, 2)
 
     def __init__(
         self,

@@ -7,12 +7,17 @@ import inspect
 from collections.abc import Callable
 
 from gp_rhc.planners.base import Planner, PlanningProblem, PlanResult
+from gp_rhc.planners.evolution import EvolutionPlanner
 from gp_rhc.planners.exact import ExactPlanner
 from gp_rhc.planners.gradient import GradientPlayPlanner
 
 PlannerFactory = Callable[..., Planner]  # (task, planner config, generator, **options)
 
-PLANNERS: dict[str, PlannerFactory] = {"gradient": GradientPlayPlanner, "exact": ExactPlanner}
+PLANNERS: dict[str, PlannerFactory] = {
+    "gradient": GradientPlayPlanner,
+    "exact": ExactPlanner,
+    "evolution": EvolutionPlanner,
+}
 
 
 def register_planner(kind: str, factory: PlannerFactory) -> PlannerFactory:
@@ -48,6 +53,7 @@ def make_planner(task, config, generator) -> Planner:
 
 __all__ = [
     "PLANNERS",
+    "EvolutionPlanner",
     "ExactPlanner",
     "GradientPlayPlanner",
     "PlanResult",

@@ -69,27 +69,38 @@ class GradientPlayPlanner:
         c, v = self.config, problem.variant
         noise = CommonNoise.draw(self.task, c.particles, problem.generator)
         hm = HallucinatedModel(
-            self.task, problem.model, problem.beta, noise, mean_only=not v.hallucinate
+            self.task,
+            self.posterior(problem.model),
+            problem.beta,
+            noise,
+            mean_only=not v.hallucinate,
         )
         budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
         w, b = problem.weight, problem.b
         program9 = line9(w, b, v.objective, c.eta_mode, v.line9_eta_sense, v.line9_adversary)
         opponent = adversary if v.line9_adversary else self.no_adversary
-        r9 = solve(program9, hm, policy, opponent, self.etas["line9"], **budget)
+        diagnostics = self.line9(program9, hm, policy, opponent, budget)
         program10 = line10(w, b, v.objective, c.eta_mode)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
-        diagnostics = {
-            "line9_iters": r9.iterations,
-            "line9_L": r9.objective,
-            "line10_iters": r10.iterations,
-            "line10_L": r10.objective,
-        }
+        diagnostics.update(line10_iters=r10.iterations, line10_L=r10.objective)
+        if hm.model is not problem.model:
+            diagnostics.update(hm.model.diagnostics())
         self.plans += 1
         if self.exact is not None:
             diagnostics["line9_solve_error"] = math.nan
             if self.plans % self.exact_every == 0:
                 diagnostics["line9_solve_error"] = self.solve_error(problem, policy)
         return PlanResult(policy, adversary, self.etas, diagnostics)
+
+    def posterior(self, model):
+        """The posterior the planning rollouts query: the model itself (a subclass may
+        put a cheaper one in its place)."""
+        return model
+
+    def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:
+        """Line 9 by gradient play, in place; its ledger columns."""
+        r9 = solve(program, hm, policy, opponent, self.etas["line9"], **budget)
+        return {"line9_iters": r9.iterations, "line9_L": r9.objective}
 
     def solve_error(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
         """Line 9's solve error on this model: the exact planner's max-min value over its

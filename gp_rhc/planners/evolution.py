@@ -1,0 +1,126 @@
+"""Line 9 with the agent moved by evolution strategies, for long-horizon control tasks.
+
+Still Algorithm 1: line 9 is max_pi min_pibar J_r^(o) - lam [b - J_u^(o)]_+ with the
+optimistic etas (eqn:opt_def), line 10 is gradient play's (``planners.gradient``). What
+changes is how the agent's parameters move. Each of ``rounds`` rounds
+
+1. takes one antithetic-ES step of the agent ([`ESAscent`][gp_rhc.evolution.ESAscent])
+   on L^(o)(., pibar, eta_r, eta_u) at the current adversary and etas, from objective
+   values only: all 2 ``pairs`` + 1 agents in one batched hallucinated rollout
+   ([`hallucinated_objective`][gp_rhc.evolution.hallucinated_objective]);
+2. then plays ``inner_iters`` gradient steps of the inner program min_pibar max_eta L^(o)
+   with the agent held (the adversary descends L, the etas ascend their objectives).
+
+Why: on 200-step tasks the autograd gradient of the agent's objective through a sharp
+utility is unreliable (``gp_rhc.evolution``; ``benchmarks/policy_search.py``), while
+the adversary's and the etas' programs are short-range corrections that gradient play
+handles. The agent must be of a vectorised class (affine or RBF).
+
+``subset_size > 0`` puts a [`SubsetPosterior`][gp_rhc.models.planning.SubsetPosterior]
+(the exact mean, the variance of a greedy data subset, never below the exact one) under
+every planning rollout of the episode, lines 9 and 10; 0 plans on the model itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+
+from gp_rhc.evolution import ESAscent, hallucinated_objective
+from gp_rhc.hallucination import HallucinatedModel
+from gp_rhc.models.planning import SubsetPosterior
+from gp_rhc.planners.gradient import GradientPlayPlanner
+from gp_rhc.solvers import solve
+from gp_rhc.validation import require_float, require_int
+
+
+class EvolutionPlanner(GradientPlayPlanner):
+    """Lines 9 and 10 with the agent's step by antithetic ES (see the module docstring).
+
+    Args:
+        task, config, generator: as
+            [`GradientPlayPlanner`][gp_rhc.planners.gradient.GradientPlayPlanner]
+            (``config.lr`` is the inner players' step, ``config.iters`` line 10's).
+        rounds: ES rounds of line 9 per episode.
+        pairs: antithetic pairs per ES step.
+        sigma: the ES perturbation scale (in parameter units).
+        es_lr: the ES Adam step size.
+        inner_iters: gradient steps of the adversary and the etas per round.
+        subset_size: > 0: plan on the subset posterior of at most that many points.
+        subset_tol: its stopping tolerance (relative variance left at the data).
+    """
+
+    def __init__(
+        self,
+        task,
+        config,
+        generator: torch.Generator,
+        rounds: int = 30,
+        pairs: int = 8,
+        sigma: float = 0.1,
+        es_lr: float = 0.05,
+        inner_iters: int = 2,
+        subset_size: int = 0,
+        subset_tol: float = 1e-3,
+    ) -> None:
+        super().__init__(task, config, generator)
+        self.rounds = require_int("planner.options.rounds", rounds)
+        self.pairs = require_int("planner.options.pairs", pairs)
+        self.sigma = require_float("planner.options.sigma", sigma, low=0.0, low_open=True)
+        self.es_lr = require_float("planner.options.es_lr", es_lr, low=0.0, low_open=True)
+        self.inner_iters = require_int("planner.options.inner_iters", inner_iters, minimum=0)
+        self.subset_size = require_int("planner.options.subset_size", subset_size, minimum=0)
+        self.subset_tol = require_float("planner.options.subset_tol", subset_tol, low=0.0)
+        self.generator = generator
+        self.diagnostic_columns = (
+            "line9_rounds",
+            "line9_L",
+            "line9_seconds",
+            "line10_iters",
+            "line10_L",
+        )
+
+    def posterior(self, model):
+        """The subset posterior of ``model`` (``subset_size > 0``), else the model."""
+        return (
+            SubsetPosterior(model, self.subset_size, self.subset_tol) if self.subset_size else model
+        )
+
+    def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:
+        """``rounds`` of (one ES step of the agent, ``inner_iters`` gradient steps of the
+        adversary and the etas with the agent held), in place."""
+        if not hasattr(policy, "evaluate"):
+            raise ValueError(
+                f'planner.kind = "evolution" moves a vectorised agent; `planner.policy` '
+                f'must be "affine" or "rbf", not a {type(policy).__name__}'
+            )
+        t0 = time.perf_counter()
+        etas = self.etas["line9"]
+        eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
+        inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
+        es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
+        value = float("nan")
+        for _ in range(self.rounds):
+            value = es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
+            policy.set_vector(es.theta)
+            if self.inner_iters:
+                solve(
+                    inner,
+                    hm,
+                    policy,
+                    opponent,
+                    etas,
+                    iters=self.inner_iters,
+                    lr=budget["lr"],
+                    tol=0.0,
+                )
+        final = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
+        with torch.no_grad():
+            value = float(final(policy.vector()[None])[0])
+        return {
+            "line9_rounds": es.iterations,
+            "line9_L": value,
+            "line9_seconds": time.perf_counter() - t0,
+        }

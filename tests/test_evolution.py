@@ -1,0 +1,100 @@
+"""Antithetic evolution strategies: ranks, a planted optimum, and the batched objective."""
+
+import math
+
+import pytest
+import torch
+
+from gp_rhc.envs import make
+from gp_rhc.evolution import centred_ranks, es_maximise, rectified_objective
+from gp_rhc.hallucination import CommonNoise, true_J, true_step
+from gp_rhc.policies import adversary_policy, agent_policy
+
+TARGET = torch.tensor([1.5, -0.7, 0.3], dtype=torch.float64)
+
+
+def planted(thetas: torch.Tensor) -> torch.Tensor:
+    """-|theta - theta*|^2: the maximiser theta* is known."""
+    return -(thetas - TARGET).pow(2).sum(-1)
+
+
+def test_centred_ranks_by_hand():
+    assert centred_ranks(torch.tensor([3.0, 1.0, 2.0])).tolist() == [0.5, -0.5, 0.0]
+
+
+def test_es_finds_the_planted_maximiser_and_never_returns_a_worse_centre():
+    g = torch.Generator().manual_seed(0)
+    res = es_maximise(planted, torch.zeros(3), 400, g, pairs=8, sigma=0.1, lr=0.05)
+    assert (res.theta - TARGET).abs().max() < 0.05
+    assert res.value == max(res.history) >= res.history[0]
+    assert math.isclose(res.value, float(planted(res.theta[None])[0]))
+
+
+def test_es_depends_on_the_objective_through_its_ranks_only():
+    """A monotone transform of the objective leaves every step unchanged (centred ranks)."""
+    runs = []
+    for f in (planted, lambda t: torch.exp(planted(t)) * 1e3 - 7.0):
+        res = es_maximise(f, torch.zeros(3), 50, torch.Generator().manual_seed(1), pairs=4)
+        runs.append(res.theta)
+    assert torch.equal(runs[0], runs[1])
+
+
+def test_es_rejects_bad_settings():
+    with pytest.raises(ValueError, match="sigma"):
+        es_maximise(planted, torch.zeros(3), 1, torch.Generator(), sigma=0.0)
+    with pytest.raises(ValueError, match="pairs"):
+        es_maximise(planted, torch.zeros(3), 1, torch.Generator(), pairs=0)
+
+
+def test_rectified_objective_is_each_members_own_rollout():
+    """Row k of the batched objective is J_r - lam [b - J_u]_+ of the policy at theta_k
+    rolled out alone on the same noise (true_J)."""
+    task = make("pendulum", variant="paper_code", smooth_cost=True, horizon=15, b=10.0)
+    g = torch.Generator().manual_seed(2)
+    policy, adversary = agent_policy(task, "rbf"), adversary_policy(task).randomize(g)
+    noise = CommonNoise.draw(task, 5, g)
+    lam, b = 3.0, 10.0
+    objective = rectified_objective(
+        task, policy, adversary, lambda nz: true_step(task, nz), noise, lam, b
+    )
+    thetas = torch.randn(4, policy.vector().numel(), generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        batched = objective(thetas)
+        for k in range(4):
+            policy.set_vector(thetas[k])
+            J_r, J_u = true_J(task, policy, adversary, noise)
+            alone = J_r.value - lam * max(b - float(J_u.value), 0.0)
+            assert math.isclose(float(batched[k]), float(alone), rel_tol=1e-12)
+    with pytest.raises(TypeError, match="vectorised"):
+        rectified_objective(task, agent_policy(task, "mlp"), adversary, None, noise, lam, b)
+
+
+def test_evolution_planner_climbs_line9_by_the_exact_dp_score():
+    """Planted case with a known answer: on the tiny RKHS world the exact DP gives line 9's
+    max-min over the affine class (2.61); from an agent it scores at -0.07, the ES
+    planner's choice scores >= 2.0 (by the DP, not by the planner's own estimate) and
+    at least what gradient play reaches with as many rounds. (Both stop short of 2.61 in
+    this seed: their inner max over eta, a few gradient steps of affine etas, is weaker
+    than the DP's exact one, so their internal objective has a local optimum at 2.11.)"""
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import FINE, world
+
+    task, cfg, model = world()
+    exact = make_planner(task, cfg.planner.__class__(kind="exact", options=FINE), None)
+    tables = exact.fine.posterior(model)
+    problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), torch.Generator())
+    assert math.isclose(exact.solve(exact.fine, problem, tables)["line9_L"], 2.6065, abs_tol=1e-3)
+    scores = {}
+    for kind, options in (
+        ("evolution", {"rounds": 40, "pairs": 4, "sigma": 0.3, "es_lr": 0.2}),
+        ("gradient", {}),
+    ):
+        config = cfg.planner.__class__(kind=kind, particles=4, iters=40, options=options)
+        planner = make_planner(task, config, torch.Generator().manual_seed(0))
+        agent = agent_policy(task)
+        agent.set_vector(torch.tensor([-1.0, -1.0], dtype=torch.float64))
+        assert exact.line9_score(problem, agent, tables) < -0.05
+        planner.plan(problem, agent, adversary_policy(task))
+        scores[kind] = exact.line9_score(problem, agent, tables)
+    assert scores["evolution"] >= 2.0 and scores["evolution"] >= scores["gradient"]
