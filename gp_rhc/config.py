@@ -107,7 +107,9 @@ class PlannerConfig:
     """``[planner]``: the planner of lines 9 and 10 and its budget (the gradient-play
     planner's fields; another planner takes its own settings in ``options``)."""
 
-    kind: str = setting("gradient", doc="gradient | exact (1-D worlds) | evolution, or a registered planner")
+    kind: str = setting(
+        "gradient", doc="gradient | exact (1-D worlds) | evolution, or a registered planner"
+    )
     iters: int = setting(40, 1, 10**6, doc="gradient steps per line")
     lr: float = setting(0.05, 0.0, BIG, low_open=True, doc="step size")
     particles: int = setting(8, 1, 10**5, doc="noise sequences (common random numbers)")

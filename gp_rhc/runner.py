@@ -119,6 +119,8 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
             br_restarts=cfg.ledger.br_restarts,
             generator=gen,
             grid_points=cfg.ledger.grid_points,
+            # the evolution planner's method on the true f, with the oracle's step budget
+            es_rounds=cfg.ledger.oracle_iters if cfg.planner.kind == "evolution" else 0,
         )
     return {
         "robust_reward": float(o.robust_reward.value),

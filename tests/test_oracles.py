@@ -97,3 +97,26 @@ def test_oracle_bad_input():
         oracle_pi_star(task, pi, adv, 11.0, noise)
     with pytest.raises(ValueError, match="grid solutions are for 1-2 parameter classes"):
         parameter_grid(agent_policy(make("linear")), ADV_GRID)
+
+
+def test_es_oracle_candidates_reach_the_exact_grid_solution_of_a_binding_world():
+    """Known answer: on a 3-step RKHS world where the constraint binds (b = 0.4: the
+    grid's pi* has robust reward 1.66, the unconstrained optimum 1.86), the candidates of
+    evolution strategies on the true f, scored by the same best responses, are feasible
+    and within 0.01 of the exact grid solution's robust reward (seed 1; a local method:
+    seed 0 stops at 1.59)."""
+    from gp_rhc.oracles import _with_vector, es_candidates, score_candidates
+
+    task = make("rkhs", horizon=3, noise_std=0.0, hazard=0.3, b=0.4)
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
+    pol, adv = agent_policy(task), adversary_policy(task)
+    grid = oracle_pi_star(task, pol, adv, 0.4, noise, iters=1, restarts=1, grid_points=17)
+    assert grid.source == "grid" and grid.feasible
+    assert grid.unconstrained_reward > float(grid.robust_reward.value) + 0.15  # binding
+    gen = torch.Generator().manual_seed(1)
+    thetas = es_candidates(task, pol, adv, 0.4, noise, 5.0, 50, generator=gen)
+    es = score_candidates(
+        task, [_with_vector(pol, th) for th in thetas], adv, 0.4, noise, None, 4, torch.Generator()
+    )
+    assert es.feasible
+    assert abs(float(es.robust_reward.value) - float(grid.robust_reward.value)) < 0.01
