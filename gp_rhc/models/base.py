@@ -86,6 +86,8 @@ def build_model(task, config, seed: int) -> DynamicsModel:
 
 
 def _gp(cls, task, m, seed: int, **extra):
+    if m.kernel == "rbf_angles":  # periodic in the task's angles
+        extra["angles"] = getattr(task, "angles", ())
     return cls(
         task.input_dim,
         task.state_dim,

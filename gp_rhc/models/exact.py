@@ -81,6 +81,7 @@ class ExactGPModel:
         mean: MeanFn | None = None,
         hyper: str = "fixed",
         noise_floor: float = 1e-8,
+        angles=(),
     ) -> None:
         self.input_dim = require_int("input_dim", input_dim)
         self.output_dim = require_int("output_dim", output_dim)
@@ -88,7 +89,7 @@ class ExactGPModel:
             raise ValueError(f"`hyper` must be one of {HYPER_MODES}, got {hyper!r}")
         self.hyper = hyper
         self.kernel_name = kernel
-        self.kernel = make_kernel(kernel, input_dim, output_dim, lengthscale, outputscale)
+        self.kernel = make_kernel(kernel, input_dim, output_dim, lengthscale, outputscale, angles)
         self.kernel.requires_grad_(False)
         noise = torch.as_tensor(noise, dtype=torch.float64).expand(output_dim).clone()
         if not (torch.isfinite(noise).all() and (noise > 0).all()):
@@ -375,5 +376,6 @@ def exact_settings(n: int):
 
 
 def _lengthscale(kernel) -> list | None:
-    ls = getattr(kernel.base_kernel, "lengthscale", None)
+    base = kernel.base_kernel
+    ls = getattr(getattr(base, "base", base), "lengthscale", None)  # through AngleEmbedding
     return None if ls is None else ls.detach().squeeze(-2).tolist()

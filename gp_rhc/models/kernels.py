@@ -5,7 +5,47 @@ from __future__ import annotations
 import gpytorch
 import torch
 
-KERNELS = ("rbf", "matern12", "matern32", "matern52", "linear")
+KERNELS = ("rbf", "matern12", "matern32", "matern52", "linear", "rbf_angles")
+
+
+class AngleEmbedding(gpytorch.kernels.Kernel):
+    """k(x, y) = base(e(x), e(y)), e replacing each angle input th by (cos th, sin th).
+
+    With an RBF base whose two lengthscales of an angle are equal (l), the angle's term
+    of the squared distance is (cos a - cos b)^2 + (sin a - sin b)^2 = 4 sin^2((a - b) / 2),
+    the chord of the unit circle: the kernel is 2 pi-periodic in the angle and, for
+    nearby angles, the RBF of lengthscale l (``model.kernel = "rbf_angles"``; the
+    angles are the task's, ``Task.angles``).
+
+    Args:
+        base: the kernel on the embedded inputs (d + len(angles) of them).
+        angles: indices of the angle inputs.
+    """
+
+    def __init__(self, base: gpytorch.kernels.Kernel, angles) -> None:
+        super().__init__(batch_shape=base.batch_shape)
+        self.base = base
+        self.angles = tuple(int(k) for k in angles)
+
+    def embed(self, x: torch.Tensor) -> torch.Tensor:
+        """e(x) [..., d + len(angles)]: each angle th becomes (cos th, sin th), in place."""
+        parts = []
+        for k in range(x.shape[-1]):
+            xk = x[..., k]
+            parts += [torch.cos(xk), torch.sin(xk)] if k in self.angles else [xk]
+        return torch.stack(parts, -1)
+
+    def forward(self, x1, x2, diag: bool = False, **params):
+        return self.base.forward(self.embed(x1), self.embed(x2), diag=diag, **params)
+
+
+def embedded_lengthscale(ls: torch.Tensor, angles) -> torch.Tensor:
+    """Lengthscales [p, d] of the inputs -> [p, d + len(angles)] of their embedding (an
+    angle's lengthscale for both its cos and its sin)."""
+    cols = []
+    for k in range(ls.shape[-1]):
+        cols += [ls[..., k]] * (2 if k in angles else 1)
+    return torch.stack(cols, -1)
 
 
 def make_kernel(
@@ -14,16 +54,27 @@ def make_kernel(
     output_dim: int,
     lengthscale: float | torch.Tensor = 1.0,
     outputscale: float | torch.Tensor = 1.0,
+    angles=(),
 ) -> gpytorch.kernels.ScaleKernel:
     """A ScaleKernel(base) with ARD lengthscales [p, 1, d] and outputscales [p], in float64.
 
     ``lengthscale`` is a number, a [d] vector shared by all outputs, or a [p, d] matrix;
     ``outputscale`` is a number or a [p] vector. The linear kernel has no lengthscale.
+    ``"rbf_angles"`` is the RBF periodic in the inputs ``angles``
+    ([`AngleEmbedding`][gp_rhc.models.kernels.AngleEmbedding]).
     """
     if name not in KERNELS:
         raise ValueError(f"`kernel` must be one of {KERNELS}, got {name!r}")
+    angles = tuple(int(k) for k in angles)
+    if name == "rbf_angles" and not angles:
+        raise ValueError(
+            'model.kernel = "rbf_angles" needs a task with angles (Task.angles); this one has '
+            'none: use kernel = "rbf"'
+        )
     batch = torch.Size([output_dim])
-    if name == "rbf":
+    if name == "rbf_angles":
+        base = gpytorch.kernels.RBFKernel(ard_num_dims=input_dim + len(angles), batch_shape=batch)
+    elif name == "rbf":
         base = gpytorch.kernels.RBFKernel(ard_num_dims=input_dim, batch_shape=batch)
     elif name == "linear":
         base = gpytorch.kernels.LinearKernel(batch_shape=batch)
@@ -43,7 +94,11 @@ def make_kernel(
                 f"`lengthscale` must be positive, a number, [{input_dim}] or "
                 f"[{output_dim}, {input_dim}]; got shape {tuple(ls.shape)}"
             )
-        base.lengthscale = ls.reshape(output_dim, 1, input_dim)
+        if name == "rbf_angles":
+            ls = embedded_lengthscale(ls, angles)
+        base.lengthscale = ls.reshape(output_dim, 1, ls.shape[-1])
+    if name == "rbf_angles":
+        kernel.base_kernel = AngleEmbedding(base, angles).to(torch.float64)
     os_ = torch.as_tensor(outputscale, dtype=torch.float64).expand(output_dim)
     if not (os_ > 0).all():
         raise ValueError(f"`outputscale` must be positive, got {outputscale!r}")
@@ -82,9 +137,13 @@ class CrossKernel:
 
     def __init__(self, kernel: gpytorch.kernels.ScaleKernel, X: torch.Tensor) -> None:
         self.kernel, self.X = kernel, X
-        self.fused = isinstance(kernel.base_kernel, gpytorch.kernels.RBFKernel)
+        base = kernel.base_kernel
+        self.embed = base.embed if isinstance(base, AngleEmbedding) else None
+        rbf = base.base if self.embed else base
+        self.fused = isinstance(rbf, gpytorch.kernels.RBFKernel)
         if self.fused:
-            self.lengthscale = kernel.base_kernel.lengthscale.detach()  # [p, 1, d]
+            X = self.embed(X) if self.embed else X
+            self.lengthscale = rbf.lengthscale.detach()  # [p, 1, d]
             self.X_scaled_T = (X / self.lengthscale).mT.contiguous()  # [p, d, n]
             # log k = log s - |z|^2 / 2 - |x|^2 / 2 + z.x, all scaled by the lengthscale
             log_s = kernel.outputscale.detach().log()[:, None, None]
@@ -93,7 +152,7 @@ class CrossKernel:
     def __call__(self, z: torch.Tensor) -> torch.Tensor:
         if not self.fused:
             return evaluate(self.kernel, z, self.X)
-        zs = z / self.lengthscale  # [p, M, d]
+        zs = (self.embed(z) if self.embed else z) / self.lengthscale  # [p, M, d]
         log_k = torch.baddbmm(
             self.offset - 0.5 * zs.pow(2).sum(-1, keepdim=True), zs, self.X_scaled_T
         )
