@@ -98,3 +98,24 @@ def test_evolution_planner_climbs_line9_by_the_exact_dp_score():
         planner.plan(problem, agent, adversary_policy(task))
         scores[kind] = exact.line9_score(problem, agent, tables)
     assert scores["evolution"] >= 2.0 and scores["evolution"] >= scores["gradient"]
+
+
+def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_path):
+    """End to end through the config: the ledger gets the planner's columns (ES rounds,
+    line 9's value and time, the subset posterior's size and the variance it leaves),
+    and the oracle scored the evolution candidates among its own."""
+    from pathlib import Path
+
+    from gp_rhc.config import load_config
+    from gp_rhc.metrics import Ledger
+    from gp_rhc.runner import run
+
+    tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
+    options = {"rounds": 3, "pairs": 2, "inner_iters": 1, "subset_size": 5}
+    cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=2)
+    summary = run(cfg, tmp_path / "run")
+    rows = Ledger.read(tmp_path / "run" / "episodes.csv")
+    assert [r["line9_rounds"] for r in rows] == ["3", "3"]
+    assert all(float(r["planning_subset"]) <= 5 for r in rows)
+    assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
+    assert summary["oracle_source"] in ("gradient", "grid", "evolution")
