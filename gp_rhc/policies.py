@@ -127,20 +127,22 @@ class AffinePolicy(BoxPolicy):
 
 
 class RBFPolicy(BoxPolicy):
-    """g(x) = W phi(x) + c, phi_i(x) = exp(-d(x, c_i)^2 / 2) on fixed centres c_i.
+    """g(x) = W phi(x) + c, phi_i(x) = exp(-d(x_F, c_i)^2 / 2) on fixed centres c_i.
 
-    d(x, c)^2 = sum_k delta_k^2 / l_k^2 with delta_k = x_k - c_k, or, for the inputs listed
-    in ``periodic`` (angles), the chord delta_k = 2 sin((x_k - c_k) / 2) of the unit
-    circle, so that the policy is 2 pi-periodic in them (an unwrapped pendulum angle and
-    the same angle a turn later get the same action). The chord is 1-Lipschitz in x_k,
-    so the Lipschitz bound is the Euclidean one.
+    x_F are the inputs ``features`` (all by default). d(y, c)^2 = sum_k delta_k^2 / l_k^2
+    with delta_k = y_k - c_k, or, for the inputs listed in ``periodic`` (angles), the chord
+    delta_k = 2 sin((y_k - c_k) / 2) of the unit circle, so that the policy is 2
+    pi-periodic in them (an unwrapped pendulum angle and the same angle a turn later get
+    the same action). The chord is 1-Lipschitz in y_k, so the Lipschitz bound is the
+    Euclidean one.
 
     Args:
         input_dim: d.
         low, high: the action box.
-        centers: [m, d].
-        lengthscale: l, one number or [d] (per input).
-        periodic: indices of the angle inputs (default none).
+        centers: [m, f] with f = len(features).
+        lengthscale: l, one number or [f] (per read input).
+        periodic: indices (into the d inputs) of the angles among ``features``.
+        features: the inputs the policy reads (None: all d).
     """
 
     def __init__(
@@ -151,42 +153,48 @@ class RBFPolicy(BoxPolicy):
         centers,
         lengthscale: float | Sequence[float],
         periodic: Sequence[int] = (),
+        features: Sequence[int] | None = None,
     ) -> None:
         super().__init__(input_dim, low, high)
+        feats = list(range(input_dim)) if features is None else [int(k) for k in features]
+        if not feats or any(not 0 <= k < input_dim for k in feats):
+            raise ValueError(f"`features` must index inputs 0..{input_dim - 1}, got {feats}")
+        f = len(feats)
         centers = torch.as_tensor(centers, dtype=torch.float64)
-        if centers.dim() != 2 or centers.shape[1] != input_dim:
-            raise ValueError(f"`centers` must be [m, {input_dim}], got {tuple(centers.shape)}")
+        if centers.dim() != 2 or centers.shape[1] != f:
+            raise ValueError(f"`centers` must be [m, {f}], got {tuple(centers.shape)}")
         ls = torch.as_tensor(lengthscale, dtype=torch.float64).reshape(-1)
-        if ls.numel() not in (1, input_dim) or not (ls > 0).all():
+        if ls.numel() not in (1, f) or not (ls > 0).all():
             raise ValueError(
-                f"`lengthscale` must be positive, one number or [{input_dim}], got {lengthscale!r}"
+                f"`lengthscale` must be positive, one number or [{f}], got {lengthscale!r}"
             )
         periodic = sorted({int(k) for k in periodic})
-        if any(not 0 <= k < input_dim for k in periodic):
-            raise ValueError(f"`periodic` must index inputs 0..{input_dim - 1}, got {periodic}")
+        if any(k not in feats for k in periodic):
+            raise ValueError(f"`periodic` must index read inputs {feats}, got {periodic}")
         self.register_buffer("centers", centers)
         # derived from the options, so not in the state dict (records keep the options)
-        inv = 1.0 / ls.expand(input_dim).clone()
+        self.register_buffer("seen", torch.tensor(feats, dtype=torch.long), persistent=False)
+        inv = 1.0 / ls.expand(f).clone()
         self.register_buffer("inv_lengthscale", inv, persistent=False)
-        angle = torch.zeros(input_dim, dtype=torch.bool)
-        angle[periodic] = True
+        angle = torch.tensor([k in periodic for k in feats], dtype=torch.bool)
         self.register_buffer("angle", angle, persistent=False)
         self.options = {
             "centers": centers.tolist(),
             "lengthscale": ls.tolist() if ls.numel() > 1 else float(ls),
             "periodic": periodic,
+            "features": None if features is None else feats,
         }
         self.W = nn.Parameter(torch.zeros(self.output_dim, len(centers), dtype=torch.float64))
         self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
 
-    def features(self, x: torch.Tensor) -> torch.Tensor:
+    def basis(self, x: torch.Tensor) -> torch.Tensor:
         """phi(x) [..., m] on inputs [..., d]."""
-        delta = x.unsqueeze(-2) - self.centers
+        delta = x[..., self.seen].unsqueeze(-2) - self.centers
         delta = torch.where(self.angle, 2.0 * torch.sin(0.5 * delta), delta)
         return torch.exp(-0.5 * (delta * self.inv_lengthscale).pow(2).sum(-1))
 
     def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
-        return self.features(x) @ self.W.T + self.c
+        return self.basis(x) @ self.W.T + self.c
 
     def evaluate(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """The policy at K parameter vectors at once: theta [K, P] (layout of
@@ -195,7 +203,7 @@ class RBFPolicy(BoxPolicy):
         K, q, m = theta.shape[0], self.output_dim, self.centers.shape[0]
         W = theta[:, : q * m].reshape(K, q, m)
         c = theta[:, q * m :]
-        phi = self.features(x).reshape(K, -1, m)
+        phi = self.basis(x).reshape(K, -1, m)
         pre = phi @ W.transpose(-1, -2) + c[:, None, :]
         pre = pre.reshape(*x.shape[:-1], q)
         return self.box_mid + self.box_half * torch.tanh(pre)
@@ -278,19 +286,23 @@ def make_policy(kind: str, input_dim: int, low, high, **kw) -> BoxPolicy:
     return POLICY_CLASSES[kind](input_dim, low, high, **kw)
 
 
-def rbf_options(task, centers: int = 100, seed: int = 0) -> dict:
-    """Default options of an RBF policy on ``task``'s states: ``centers`` points of a
-    scrambled Sobol sequence (seeded) over the state box, the task's angles
-    (``task.angles``) periodic with their centres in [-pi, pi), and per input the
-    lengthscale width / centers^(1/d) (the spacing of a grid of as many points)."""
+def rbf_options(task, centers: int = 100, seed: int = 0, features=None) -> dict:
+    """Default options of an RBF policy on ``task``'s states (the components ``features``,
+    all by default): ``centers`` points of a scrambled Sobol sequence (seeded) over the
+    state box, the task's angles (``task.angles``) periodic with their centres in
+    [-pi, pi), and per input the lengthscale width / centers^(1/f) (the spacing of a grid
+    of as many points)."""
     require_int("centers", centers)
+    feats = list(range(task.state_dim)) if features is None else list(features)
     low, high = task.state_low.clone(), task.state_high.clone()
-    angles = list(getattr(task, "angles", ()))
+    angles = [k for k in getattr(task, "angles", ()) if k in feats]
     low[angles], high[angles] = -math.pi, math.pi
-    sobol = torch.quasirandom.SobolEngine(task.state_dim, scramble=True, seed=seed)
+    low, high = low[feats], high[feats]
+    sobol = torch.quasirandom.SobolEngine(len(feats), scramble=True, seed=seed)
     points = low + (high - low) * sobol.draw(centers, dtype=torch.float64)
-    spacing = (high - low) / centers ** (1.0 / task.state_dim)
-    return {"centers": points, "lengthscale": spacing.tolist(), "periodic": angles}
+    spacing = (high - low) / centers ** (1.0 / len(feats))
+    options = {"centers": points, "lengthscale": spacing.tolist(), "periodic": angles}
+    return options if features is None else {**options, "features": feats}
 
 
 def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
@@ -299,14 +311,15 @@ def agent_policy(task, kind: str = "affine", **kw) -> BoxPolicy:
     gets [`rbf_options`][gp_rhc.policies.rbf_options]."""
     seen = getattr(task, "agent_features", None)
     if seen is not None:
-        if kind != "affine":
+        if kind not in ("affine", "rbf"):
             raise ValueError(
                 f"task {task.name!r}: its agent observes state components {list(seen)} only, "
-                f'and only the affine class reads a subset; set `planner.policy = "affine"`'
+                f"and only the affine and RBF classes read a subset; set `planner.policy = "
+                f'"affine"` or "rbf"'
             )
         kw.setdefault("features", list(seen))
     if kind == "rbf" and "centers" not in kw:
-        kw = {**rbf_options(task), **kw}
+        kw = {**rbf_options(task, features=kw.get("features")), **kw}
     return make_policy(kind, task.state_dim, task.action_low, task.action_high, **kw)
 
 

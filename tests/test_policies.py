@@ -135,3 +135,22 @@ def test_default_rbf_agent_covers_the_state_box_with_periodic_angles():
         make_policy("rbf", 2, [-1.0], [1.0], centers=[[0.0, 0.0]], lengthscale=[1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="periodic"):
         make_policy("rbf", 2, [-1.0], [1.0], centers=[[0.0, 0.0]], lengthscale=1.0, periodic=[2])
+
+
+def test_rbf_agent_of_the_observation_pendulum_reads_only_what_it_observes():
+    """On pendulum_observation the agent sees (o_th, o_thdot) only: changing the true
+    state (components 2, 3) leaves the RBF agent's action unchanged, changing the
+    observation does not; the observed angle is periodic; an MLP is refused by name."""
+    task = make("pendulum_observation")
+    pol = agent_policy(task, "rbf").randomize(torch.Generator().manual_seed(0), scale=2.0)
+    assert pol.options["features"] == [0, 1] and pol.options["periodic"] == [0]
+    assert pol.centers.shape == (100, 2)
+    s = torch.tensor([[0.4, 1.0, 0.2, -3.0]], dtype=torch.float64)
+    with torch.no_grad():
+        other_truth = s + torch.tensor([0.0, 0.0, 1.5, 2.0])
+        assert torch.equal(pol(other_truth), pol(s))
+        assert (pol(s + torch.tensor([0.0, 0.7, 0.0, 0.0])) - pol(s)).abs().max() > 1e-3
+        turn = torch.tensor([2 * torch.pi, 0.0, 0.0, 0.0])
+        assert torch.allclose(pol(s + turn), pol(s), atol=1e-12)
+    with pytest.raises(ValueError, match="affine and RBF"):
+        agent_policy(task, "mlp")
