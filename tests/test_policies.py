@@ -142,7 +142,7 @@ def test_rbf_agent_of_the_observation_pendulum_reads_only_what_it_observes():
     state (components 2, 3) leaves the RBF agent's action unchanged, changing the
     observation does not; the observed angle is periodic; an MLP is refused by name."""
     task = make("pendulum_observation")
-    pol = agent_policy(task, "rbf").randomize(torch.Generator().manual_seed(0), scale=2.0)
+    pol = agent_policy(task, "rbf").randomize(torch.Generator().manual_seed(0), scale=0.3)
     assert pol.options["features"] == [0, 1] and pol.options["periodic"] == [0]
     assert pol.centers.shape == (100, 2)
     s = torch.tensor([[0.4, 1.0, 0.2, -3.0]], dtype=torch.float64)
