@@ -119,3 +119,13 @@ def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_pat
     assert all(float(r["planning_subset"]) <= 5 for r in rows)
     assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
     assert summary["oracle_source"] in ("gradient", "grid", "evolution")
+
+
+def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
+    from pathlib import Path
+
+    from gp_rhc.config import load_config
+
+    tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
+    with pytest.raises(ValueError, match="planner.policy"):
+        load_config(tiny, planner={"kind": "evolution", "policy": "mlp"})

@@ -65,6 +65,11 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_size: int = 0,
         subset_tol: float = 1e-3,
     ) -> None:
+        if config.policy not in ("affine", "rbf"):
+            raise ValueError(
+                f'config key `planner.policy`: planner.kind = "evolution" moves a vectorised '
+                f'agent, "affine" or "rbf", not {config.policy!r}'
+            )
         super().__init__(task, config, generator)
         self.rounds = require_int("planner.options.rounds", rounds)
         self.pairs = require_int("planner.options.pairs", pairs)
@@ -91,19 +96,13 @@ class EvolutionPlanner(GradientPlayPlanner):
     def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:
         """``rounds`` of (one ES step of the agent, ``inner_iters`` gradient steps of the
         adversary and the etas with the agent held), in place."""
-        if not hasattr(policy, "evaluate"):
-            raise ValueError(
-                f'planner.kind = "evolution" moves a vectorised agent; `planner.policy` '
-                f'must be "affine" or "rbf", not a {type(policy).__name__}'
-            )
         t0 = time.perf_counter()
         etas = self.etas["line9"]
         eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
-        value = float("nan")
         for _ in range(self.rounds):
-            value = es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
+            es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
             policy.set_vector(es.theta)
             if self.inner_iters:
                 solve(
