@@ -36,6 +36,12 @@ from gp_rhc.validation import require_float, require_int
 BatchObjective = Callable[[torch.Tensor], torch.Tensor]  # theta [B, P] -> values [B]
 
 
+def require_vectorised(policy: BoxPolicy) -> None:
+    """Raise unless ``policy``'s class evaluates many parameter vectors at once."""
+    if not hasattr(policy, "evaluate"):
+        raise TypeError(f"{type(policy).__name__} is not vectorised; use an affine or RBF policy")
+
+
 def centred_ranks(values: torch.Tensor) -> torch.Tensor:
     """Ranks of ``values`` [B] scaled to [-1/2, 1/2] (ties broken by position)."""
     ranks = torch.empty_like(values)
@@ -151,8 +157,7 @@ def population_sums(task, policy: BoxPolicy, thetas, adversary, step_of, noise: 
     """Per-episode sums (J_r, J_u) [B, n] of ``policy``'s class at each of the B parameter
     vectors ``thetas`` [B, P], in one batched rollout of B stacked copies of ``noise``;
     ``step_of(stacked noise)`` is the transition. ``policy`` must be of a vectorised class."""
-    if not hasattr(policy, "evaluate"):
-        raise TypeError(f"{type(policy).__name__} is not vectorised; use an affine or RBF policy")
+    require_vectorised(policy)
     population = Population(policy, thetas.shape[0])
     population.theta.data.copy_(thetas)
     stacked = noise.stacked(thetas.shape[0])
@@ -175,8 +180,7 @@ def rectified_objective(
     ``step_of(noise)`` gives the transition for the stacked noise, e.g. ``lambda nz:
     true_step(task, nz)`` for the true f.
     """
-    if not hasattr(policy, "evaluate"):
-        raise TypeError(f"{type(policy).__name__} is not vectorised; use an affine or RBF policy")
+    require_vectorised(policy)  # here, not at the first call
 
     def objective(thetas: torch.Tensor) -> torch.Tensor:
         J_r, J_u = population_sums(task, policy, thetas, adversary, step_of, noise)

@@ -79,7 +79,8 @@ class Task:
 
     name: str = "task"
     #: indices of the state components that are angles (2 pi-periodic in f, r and u);
-    #: periodic policy features read them (``gp_rhc.policies.rbf_options``)
+    #: periodic RBF policies (``gp_rhc.policies.rbf_options``) and the periodic GP kernel
+    #: (``model.kernel = "rbf_angles"``) read them
     angles: tuple[int, ...] = ()
 
     def _setup(

@@ -227,6 +227,23 @@ class ExactGPModel:
         Exact (cached Cholesky, triangular solves) and differentiable in ``z``. The std
         is epistemic only; the noise variance is ``self.noise``.
         """
+        return self.predict_with(z)
+
+    def predict_with(
+        self, z: torch.Tensor, variance_of: tuple[CrossKernel, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``predict``, with the variance optionally conditioned on other data.
+
+        Args:
+            z: query points [..., d].
+            variance_of: None (the exact posterior), or (the cross-kernel to some inputs
+                X_S, the Cholesky factor of K_SS + lam I): the mean stays mu_{t-1} over all
+                the data, the variance is k(z, z) - k(z, X_S) (K_SS + lam I)^{-1} k(X_S, z)
+                ([`SubsetPosterior`][gp_rhc.models.planning.SubsetPosterior]).
+
+        Returns:
+            (mean, std), each [..., p], differentiable in ``z``.
+        """
         zf, batch = check_query(z, self.input_dim), z.shape[:-1]
         prior_var = evaluate(self.kernel, zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
         mean = self.prior_mean(zf)
@@ -235,7 +252,10 @@ class ExactGPModel:
         else:
             k_star = self._cross(zf)  # [p, M, n]
             mean = mean + (k_star @ self.alpha).squeeze(-1).T
-            var = prior_var - QuadForm.apply(k_star, self.L)
+            k_var, L = (
+                (k_star, self.L) if variance_of is None else (variance_of[0](zf), variance_of[1])
+            )
+            var = prior_var - QuadForm.apply(k_var, L)
         std = var.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
 

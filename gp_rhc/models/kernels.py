@@ -28,7 +28,8 @@ class AngleEmbedding(gpytorch.kernels.Kernel):
         self.angles = tuple(int(k) for k in angles)
 
     def embed(self, x: torch.Tensor) -> torch.Tensor:
-        """e(x) [..., d + len(angles)]: each angle th becomes (cos th, sin th), in place."""
+        """e(x) [..., d + len(angles)]: each angle th becomes (cos th, sin th) at its
+        position, the other inputs are kept."""
         parts = []
         for k in range(x.shape[-1]):
             xk = x[..., k]

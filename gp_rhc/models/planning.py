@@ -12,7 +12,8 @@ an O(|S|^2) query. Conditioning on less data can only leave more variance:
 sigma_S(z) >= sigma_{t-1}(z) at every z (the Schur complement of the data outside S is
 positive semi-definite), so the hallucinated set {mu + beta eta sigma_S} contains the
 confidence set of the exact posterior: the optimism of line 9 and the pessimism of line 10
-stay valid, what is given up is tightness, and ``excess`` measures it.
+stay valid, and what is given up is tightness (``planning_variance_left`` in the ledger
+says how much variance the subset leaves at the data).
 
 S is chosen greedily (pivoted Cholesky of K + lam I): each step adds the data point of
 largest subset variance (largest over outputs, relative to the prior variance), until
@@ -24,8 +25,8 @@ from __future__ import annotations
 
 import torch
 
-from gp_rhc.models.cholesky import QuadForm, robust_cholesky
-from gp_rhc.models.exact import ExactGPModel, check_query
+from gp_rhc.models.cholesky import robust_cholesky
+from gp_rhc.models.exact import ExactGPModel
 from gp_rhc.models.kernels import CrossKernel, evaluate
 from gp_rhc.validation import require_float, require_int
 
@@ -37,7 +38,8 @@ def greedy_subset(model: ExactGPModel, size: int, tol: float) -> tuple[torch.Ten
     Pivoted Cholesky of K + lam I over the shared pivots: with V the [p, |S|, n] rows of
     the partial factor, sigma_S^2(x_i) = k(x_i, x_i) - sum_l V[:, l, i]^2, and adding the
     pivot s gives the row (k(s, X) - V[:, :, s]^T V) / sqrt(sigma_S^2(x_s) + lam).
-    O(n |S|^2) time, O(n |S|) memory; ``size`` >= n returns all points (and 0 left).
+    O(n |S|^2) time, O(n |S|) memory; with ``size`` >= n and ``tol`` = 0 every point is
+    chosen, and what is left is the exact posterior's own variance at the data.
     """
     X, n = model.Z, model.n
     size = min(size, n)
@@ -74,13 +76,14 @@ class SubsetPosterior:
 
     Args:
         model: the exact GP (its data, kernel, noise, mean and alpha are read, not copied).
-        size: the largest subset |S| (>= 1); ``size`` >= n gives the exact posterior.
+        size: the largest subset |S| (>= 1); ``size`` >= n with ``tol`` = 0 gives the exact
+            posterior.
         tol: stop adding points once every data point's relative subset variance is at
             most this (>= 0; 0 fills ``size``).
     """
 
     def __init__(self, model: ExactGPModel, size: int = 256, tol: float = 1e-3) -> None:
-        if not isinstance(model, ExactGPModel) or type(model).posterior_change is None:
+        if not isinstance(model, ExactGPModel) or type(model).predict is not ExactGPModel.predict:
             raise TypeError(
                 "a subset posterior needs the function-space exact GP "
                 f'(`model.kind = "exact"` with a non-linear kernel), got {type(model).__name__}'
@@ -90,13 +93,14 @@ class SubsetPosterior:
         self.tol = require_float("planner.options.subset_tol", tol, low=0.0)
         self.input_dim, self.output_dim = model.input_dim, model.output_dim
         self.subset, self.variance_left = greedy_subset(model, self.size, self.tol)
+        self._variance_of = None  # (cross-kernel to X_S, chol(K_SS + lam I)); none without data
         if model.n:
             X_S = model.Z[self.subset]
             with torch.no_grad():
                 K = evaluate(model.kernel, X_S, X_S)
                 K.diagonal(dim1=-2, dim2=-1).add_(model.noise[:, None])
-                self.L_S = robust_cholesky(K, model.jitter, len(self.subset))
-            self._cross_S = CrossKernel(model.kernel, X_S)
+                L_S = robust_cholesky(K, model.jitter, len(self.subset))
+            self._variance_of = (CrossKernel(model.kernel, X_S), L_S)
 
     @property
     def n(self) -> int:
@@ -106,15 +110,7 @@ class SubsetPosterior:
     def predict(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """mu_{t-1}(z) (exact) and sigma_S(z) >= sigma_{t-1}(z), each [..., p];
         differentiable in ``z``."""
-        m = self.model
-        if m.L is None:
-            return m.predict(z)
-        zf, batch = check_query(z, self.input_dim), z.shape[:-1]
-        prior_var = evaluate(m.kernel, zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
-        mean = m.prior_mean(zf) + (m._cross(zf) @ m.alpha).squeeze(-1).T
-        var = prior_var - QuadForm.apply(self._cross_S(zf), self.L_S)
-        std = var.clamp_min(1e-300).sqrt().T
-        return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
+        return self.model.predict_with(z, self._variance_of)
 
     def diagnostics(self) -> dict[str, float]:
         """|S| and the largest relative variance left at a data point."""

@@ -63,5 +63,9 @@ def test_the_subset_posterior_needs_the_function_space_exact_gp():
     lin = LinearGPModel(3, 2, kernel="linear")
     with pytest.raises(TypeError, match="exact GP"):
         SubsetPosterior(lin)
+    from gp_rhc.models.sparse import SparseGPModel
+
+    with pytest.raises(TypeError, match="exact GP"):  # its predict is the VFE one, not exact
+        SubsetPosterior(SparseGPModel(3, 2))
     with pytest.raises(ValueError, match="subset_size"):
         SubsetPosterior(model(n=10), size=0)
