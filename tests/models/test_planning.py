@@ -27,6 +27,10 @@ def test_subset_std_is_never_below_the_exact_and_the_mean_is_exact():
         mu_s, sd_s = sub.predict(z)
         assert torch.equal(mu_s, mu)
         assert (sd_s >= sd * (1 - 1e-9)).all()
+        # brute force: the std is that of the exact GP given the subset's data alone
+        alone = ExactGPModel(3, 2, lengthscale=[0.7, 1.0, 1.3], outputscale=[0.5, 1.0], noise=1e-3)
+        alone.set_data(m.Z[sub.subset], m.Y[sub.subset])
+        assert torch.allclose(sd_s, alone.predict(z)[1], rtol=1e-7, atol=1e-10)
     # more points, tighter: the std of the 150-point subset is below the 5-point one's
     assert (
         SubsetPosterior(m, 150, 0.0).predict(z)[1]
