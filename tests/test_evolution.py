@@ -111,13 +111,14 @@ def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_pat
     from gp_rhc.runner import run
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
-    options = {"rounds": 3, "pairs": 2, "inner_iters": 1, "subset_size": 5}
+    options = {"rounds": 3, "pairs": 2, "inner_iters": 1, "subset_size": 5, "subset_mean": True}
     cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=2)
     summary = run(cfg, tmp_path / "run")
     rows = Ledger.read(tmp_path / "run" / "episodes.csv")
     assert [r["line9_rounds"] for r in rows] == ["3", "3"]
     assert all(float(r["planning_subset"]) <= 5 for r in rows)
     assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
+    assert all(float(r["planning_mean_bound"]) > 0.0 for r in rows[1:])  # 5 of > 5 points
     assert summary["oracle_source"] in ("gradient", "grid", "evolution")
 
 
@@ -129,3 +130,5 @@ def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
     with pytest.raises(ValueError, match="planner.policy"):
         load_config(tiny, planner={"kind": "evolution", "policy": "mlp"})
+    with pytest.raises(ValueError, match="subset_mean"):  # no subset to read it from
+        load_config(tiny, planner={"kind": "evolution", "options": {"subset_mean": True}})

@@ -230,16 +230,22 @@ class ExactGPModel:
         return self.predict_with(z)
 
     def predict_with(
-        self, z: torch.Tensor, variance_of: tuple[CrossKernel, torch.Tensor] | None = None
+        self,
+        z: torch.Tensor,
+        variance_of: tuple[CrossKernel, torch.Tensor] | None = None,
+        mean_of: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``predict``, with the variance optionally conditioned on other data.
+        """``predict``, with the variance (and optionally the mean) from other inputs.
 
         Args:
             z: query points [..., d].
             variance_of: None (the exact posterior), or (the cross-kernel to some inputs
-                X_S, the Cholesky factor of K_SS + lam I): the mean stays mu_{t-1} over all
-                the data, the variance is k(z, z) - k(z, X_S) (K_SS + lam I)^{-1} k(X_S, z)
+                X_S, the Cholesky factor of K_SS + lam I): the variance is
+                k(z, z) - k(z, X_S) (K_SS + lam I)^{-1} k(X_S, z)
                 ([`SubsetPosterior`][gp_rhc.models.planning.SubsetPosterior]).
+            mean_of: None (the mean is mu_{t-1} over all the data), or weights w [p, |S|, 1]
+                on the inputs of ``variance_of``: the mean is m(z) + k(z, X_S) w (one kernel
+                row of |S| points for both, instead of n + |S|).
 
         Returns:
             (mean, std), each [..., p], differentiable in ``z``.
@@ -250,11 +256,15 @@ class ExactGPModel:
         if self.L is None:
             var = prior_var
         else:
-            k_star = self._cross(zf)  # [p, M, n]
-            mean = mean + (k_star @ self.alpha).squeeze(-1).T
-            k_var, L = (
-                (k_star, self.L) if variance_of is None else (variance_of[0](zf), variance_of[1])
-            )
+            if variance_of is None:
+                k_star = k_var = self._cross(zf)  # [p, M, n]
+                L, weights = self.L, self.alpha
+            else:
+                k_var, L = variance_of[0](zf), variance_of[1]  # [p, M, |S|]
+                k_star, weights = (
+                    (self._cross(zf), self.alpha) if mean_of is None else (k_var, mean_of)
+                )
+            mean = mean + (k_star @ weights).squeeze(-1).T
             var = prior_var - QuadForm.apply(k_var, L)
         std = var.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)

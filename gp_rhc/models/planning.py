@@ -19,6 +19,14 @@ S is chosen greedily (pivoted Cholesky of K + lam I): each step adds the data po
 largest subset variance (largest over outputs, relative to the prior variance), until
 ``size`` points or until no data point has relative subset variance above ``tol``. The
 variance left at the data is then at most ``tol`` times the prior variance.
+
+With ``mean = True`` the mean too is read from S alone
+([`subset_mean_weights`][gp_rhc.models.planning.subset_mean_weights]): one kernel row of
+|S| points per query instead of n + |S|, at a certified cost. The subset mean
+mu_S = m + k(., X_S) w' is within c sigma_S(z) of mu_{t-1}(z) at every z, with c a number
+computed once per solve, so the set {mu_S + (beta + c) eta sigma_S} still contains the
+exact confidence set; the view returns sigma_S (1 + c / beta) as its std for that reason
+(theory/README.md, choice 52).
 """
 
 from __future__ import annotations
@@ -66,13 +74,66 @@ def greedy_subset(model: ExactGPModel, size: int, tol: float) -> tuple[torch.Ten
     return torch.tensor(chosen, dtype=torch.long), left
 
 
+def _kernel_times(kernel, X1: torch.Tensor, X2: torch.Tensor, v: torch.Tensor, chunk=512):
+    """k(X1, X2) v [p, n1, 1] for v [p, n2, 1], in row blocks of ``chunk`` (O(chunk n2)
+    memory)."""
+    return torch.cat(
+        [evaluate(kernel, X1[i : i + chunk], X2) @ v for i in range(0, X1.shape[0], chunk)], 1
+    )
+
+
+def subset_mean_weights(
+    model: ExactGPModel, subset: torch.Tensor, L_S: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weights w' of a posterior mean read from the subset S, and its certified error c.
+
+    Per output, g = sum_i alpha_i k(., x_i) is the data's part of mu_{t-1} = m + g (an
+    element of the kernel's RKHS H). For any weights w on X_S, the function
+    h = g - sum_s w_s k(., x_s) has the computable norm
+
+        c^2 = ||h||_H^2 = alpha^T K alpha - 2 w^T g(X_S) + w^T K_SS w,
+
+    and the mean mu_S(z) = m(z) + k(z, X_S) w' with w' = w + (K_SS + lam I)^{-1} h(X_S)
+    satisfies, at every z,
+
+        |mu_{t-1}(z) - mu_S(z)| = |h(z) - k(z, X_S) (K_SS + lam I)^{-1} h(X_S)|
+                                <= ||h||_H sigma_S(z) = c sigma_S(z),
+
+    because sup over ||u||_H <= 1 of (u(z) - k(z, X_S) A u(X_S))^2, A = (K_SS + lam I)^{-1},
+    is k(z, z) - k(z, X_S) A k(X_S, z) - lam |A k(X_S, z)|^2 <= sigma_S^2(z). The bound holds
+    for every w; w = K_SS^{-1} g(X_S), the projection of g on span{k(., x_s)}, makes c the
+    norm of the part of g that S cannot represent (0 when S holds all the data).
+
+    Args:
+        model: the exact GP with data (its kernel, alpha, noise).
+        subset: indices S into the model's data [|S|].
+        L_S: the Cholesky factor of K_SS + lam I [p, |S|, |S|] (as the subset view's).
+
+    Returns:
+        (w' [p, |S|, 1], c [p]).
+    """
+    X, X_S = model.Z, model.Z[subset]
+    with torch.no_grad():
+        alpha = model.alpha  # [p, n, 1]
+        g_S = _kernel_times(model.kernel, X_S, X, alpha)  # g(X_S) [p, |S|, 1]
+        K_SS = evaluate(model.kernel, X_S, X_S)
+        w = torch.cholesky_solve(g_S, robust_cholesky(K_SS, model.jitter, len(subset)))
+        norm_g = (alpha * _kernel_times(model.kernel, X, X, alpha)).sum((1, 2))
+        c2 = norm_g - 2 * (w * g_S).sum((1, 2)) + (w * (K_SS @ w)).sum((1, 2))
+        w_prime = w + torch.cholesky_solve(g_S - K_SS @ w, L_S)
+    return w_prime, c2.clamp_min(0.0).sqrt()
+
+
 class SubsetPosterior:
-    """The exact posterior mean with the subset variance sigma_S >= sigma_{t-1}.
+    """The exact posterior mean (or a certified subset mean) with the subset variance
+    sigma_S >= sigma_{t-1}.
 
     A read-only view of an `ExactGPModel` for planning rollouts: built once per solve
     (after the episode's data), it answers ``predict`` like the model. Its diagnostics
-    ``planning_subset`` (|S|) and ``planning_variance_left`` (the largest relative
-    variance left at a data point) go into the ledger.
+    ``planning_subset`` (|S|), ``planning_variance_left`` (the largest relative
+    variance left at a data point) and ``planning_mean_bound`` (the largest c of
+    [`subset_mean_weights`][gp_rhc.models.planning.subset_mean_weights]; 0 for the exact
+    mean) go into the ledger.
 
     Args:
         model: the exact GP (its data, kernel, noise, mean and alpha are read, not copied).
@@ -80,9 +141,20 @@ class SubsetPosterior:
             posterior.
         tol: stop adding points once every data point's relative subset variance is at
             most this (>= 0; 0 fills ``size``).
+        mean: False: the exact mean over all n points; True: the subset mean mu_S, its
+            error c sigma_S folded into the std returned, sigma_S (1 + c / beta).
+        beta: the beta_t the rollouts scale the std by (> 0 with ``mean``; 0, a variant
+            that does not hallucinate, leaves the std unscaled: there is no set to keep).
     """
 
-    def __init__(self, model: ExactGPModel, size: int = 256, tol: float = 1e-3) -> None:
+    def __init__(
+        self,
+        model: ExactGPModel,
+        size: int = 256,
+        tol: float = 1e-3,
+        mean: bool = False,
+        beta: float = 0.0,
+    ) -> None:
         if not isinstance(model, ExactGPModel) or type(model).predict is not ExactGPModel.predict:
             raise TypeError(
                 "a subset posterior needs the function-space exact GP "
@@ -101,6 +173,13 @@ class SubsetPosterior:
                 K.diagonal(dim1=-2, dim2=-1).add_(model.noise[:, None])
                 L_S = robust_cholesky(K, model.jitter, len(self.subset))
             self._variance_of = (CrossKernel(model.kernel, X_S), L_S)
+        beta = require_float("beta", beta, low=0.0)
+        self._weights, self.mean_bound, self._scale = None, 0.0, None
+        if mean and model.n:
+            self._weights, c = subset_mean_weights(model, self.subset, L_S)
+            self.mean_bound = float(c.max())
+            if beta > 0:
+                self._scale = 1.0 + c / beta  # [p]
 
     @property
     def n(self) -> int:
@@ -108,13 +187,16 @@ class SubsetPosterior:
         return self.model.n
 
     def predict(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """mu_{t-1}(z) (exact) and sigma_S(z) >= sigma_{t-1}(z), each [..., p];
-        differentiable in ``z``."""
-        return self.model.predict_with(z, self._variance_of)
+        """The mean (mu_{t-1}, or mu_S with ``mean``) and the std (sigma_S >=
+        sigma_{t-1}, times 1 + c / beta with ``mean``), each [..., p]; differentiable in
+        ``z``."""
+        mu, sd = self.model.predict_with(z, self._variance_of, self._weights)
+        return mu, sd if self._scale is None else sd * self._scale
 
     def diagnostics(self) -> dict[str, float]:
-        """|S| and the largest relative variance left at a data point."""
+        """|S|, the largest relative variance left at a data point, the mean's bound c."""
         return {
             "planning_subset": float(len(self.subset)),
             "planning_variance_left": self.variance_left,
+            "planning_mean_bound": self.mean_bound,
         }

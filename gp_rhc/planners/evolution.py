@@ -19,6 +19,9 @@ handles. The agent must be of a vectorised class (affine or RBF).
 ``subset_size > 0`` puts a [`SubsetPosterior`][gp_rhc.models.planning.SubsetPosterior]
 (the exact mean, the variance of a greedy data subset, never below the exact one) under
 every planning rollout of the episode, lines 9 and 10; 0 plans on the model itself.
+``subset_mean = true`` reads the mean from the subset too, its certified error folded
+into the width (theory/README.md, choice 52): each rollout step then costs kernel rows
+of |S| points instead of n + |S|.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import torch
 from gp_rhc.evolution import ESAscent, hallucinated_objective
 from gp_rhc.hallucination import HallucinatedModel
 from gp_rhc.models.planning import SubsetPosterior
+from gp_rhc.planners.base import PlanningProblem
 from gp_rhc.planners.gradient import GradientPlayPlanner
 from gp_rhc.solvers import solve
 from gp_rhc.validation import require_float, require_int
@@ -50,6 +54,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         inner_iters: gradient steps of the adversary and the etas per round.
         subset_size: > 0: plan on the subset posterior of at most that many points.
         subset_tol: its stopping tolerance (relative variance left at the data).
+        subset_mean: with ``subset_size``, the mean from the subset too (certified).
     """
 
     def __init__(
@@ -64,6 +69,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         inner_iters: int = 2,
         subset_size: int = 0,
         subset_tol: float = 1e-3,
+        subset_mean: bool = False,
     ) -> None:
         if config.policy not in ("affine", "rbf"):
             raise ValueError(
@@ -78,6 +84,13 @@ class EvolutionPlanner(GradientPlayPlanner):
         self.inner_iters = require_int("planner.options.inner_iters", inner_iters, minimum=0)
         self.subset_size = require_int("planner.options.subset_size", subset_size, minimum=0)
         self.subset_tol = require_float("planner.options.subset_tol", subset_tol, low=0.0)
+        if not isinstance(subset_mean, bool) or (subset_mean and not self.subset_size):
+            raise ValueError(
+                "config key `planner.options.subset_mean`: true or false, and true only "
+                f"with `planner.options.subset_size` > 0; got {subset_mean!r} with "
+                f"subset_size = {self.subset_size}"
+            )
+        self.subset_mean = subset_mean
         self.generator = generator
         self.diagnostic_columns = (
             "line9_rounds",
@@ -87,10 +100,13 @@ class EvolutionPlanner(GradientPlayPlanner):
             "line10_L",
         )
 
-    def posterior(self, model):
-        """The subset posterior of ``model`` (``subset_size > 0``), else the model."""
-        return (
-            SubsetPosterior(model, self.subset_size, self.subset_tol) if self.subset_size else model
+    def posterior(self, problem: PlanningProblem):
+        """The subset posterior of the problem's model (``subset_size > 0``), else the
+        model."""
+        if not self.subset_size:
+            return problem.model
+        return SubsetPosterior(
+            problem.model, self.subset_size, self.subset_tol, self.subset_mean, problem.beta
         )
 
     def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:

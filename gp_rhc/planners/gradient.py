@@ -70,7 +70,7 @@ class GradientPlayPlanner:
         noise = CommonNoise.draw(self.task, c.particles, problem.generator)
         hm = HallucinatedModel(
             self.task,
-            self.posterior(problem.model),
+            self.posterior(problem),
             problem.beta,
             noise,
             mean_only=not v.hallucinate,
@@ -92,10 +92,10 @@ class GradientPlayPlanner:
                 diagnostics["line9_solve_error"] = self.solve_error(problem, policy)
         return PlanResult(policy, adversary, self.etas, diagnostics)
 
-    def posterior(self, model):
-        """The posterior the planning rollouts query: the model itself (a subclass may
-        put a cheaper one in its place)."""
-        return model
+    def posterior(self, problem: PlanningProblem):
+        """The posterior the planning rollouts query: the problem's model itself (a
+        subclass may put a cheaper one in its place)."""
+        return problem.model
 
     def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:
         """Line 9 by gradient play, in place; its ledger columns."""

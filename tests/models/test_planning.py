@@ -5,7 +5,7 @@ import torch
 
 from gp_rhc.models import ExactGPModel
 from gp_rhc.models.linear import LinearGPModel
-from gp_rhc.models.planning import SubsetPosterior, greedy_subset
+from gp_rhc.models.planning import SubsetPosterior, greedy_subset, subset_mean_weights
 
 
 def model(n=300, seed=0):
@@ -73,3 +73,44 @@ def test_the_subset_posterior_needs_the_function_space_exact_gp():
         SubsetPosterior(SparseGPModel(3, 2))
     with pytest.raises(ValueError, match="subset_size"):
         SubsetPosterior(model(n=10), size=0)
+
+
+def test_the_subset_mean_is_within_its_certified_bound_and_keeps_the_confidence_set():
+    """|mu_S - mu| <= c_j sigma_S,j at every z, near the data and far from it; with
+    beta > 0 the widened set {mu_S +- beta sigma_S (1 + c / beta)} contains the exact
+    set {mu +- beta sigma} (what line 9's optimism and line 10's pessimism need)."""
+    m = model()
+    g = torch.Generator().manual_seed(3)
+    z = torch.cat(
+        [
+            m.Z + 0.05 * torch.randn(300, 3, generator=g, dtype=torch.float64),
+            torch.rand(3000, 3, generator=g, dtype=torch.float64) * 8 - 4,
+        ]
+    )
+    mu, sd = m.predict(z)
+    bounds = []
+    for size in (5, 40, 150):
+        sub = SubsetPosterior(m, size=size, tol=0.0)
+        w, c = subset_mean_weights(m, sub.subset, sub._variance_of[1])
+        plain = SubsetPosterior(m, size=size, tol=0.0, mean=True)  # beta = 0: std unscaled
+        mu_s, sd_s = plain.predict(z)
+        assert torch.equal(sd_s, sub.predict(z)[1])
+        assert ((mu_s - mu).abs() <= c * sd_s + 1e-12).all()
+        assert (mu_s - mu).abs().max() > 1e-3  # an approximation: the test has teeth
+        assert plain.mean_bound == float(c.max())
+        bounds.append(float(c.max()))
+        for beta in (0.5, 2.0):
+            wide_mu, wide_sd = SubsetPosterior(m, size, 0.0, mean=True, beta=beta).predict(z)
+            assert (wide_mu + beta * wide_sd >= mu + beta * sd - 1e-12).all()
+            assert (wide_mu - beta * wide_sd <= mu - beta * sd + 1e-12).all()
+    # nested subsets represent more of the mean: the bound shrinks
+    assert bounds[0] > bounds[1] > bounds[2]
+
+
+def test_the_subset_mean_of_all_the_data_is_the_exact_mean():
+    m = model(n=80)
+    z = torch.randn(50, 3, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    sub = SubsetPosterior(m, size=1000, tol=0.0, mean=True, beta=1.0)
+    assert torch.allclose(sub.predict(z)[0], m.predict(z)[0], rtol=0, atol=1e-8)
+    assert sub.mean_bound < 1e-4
+    assert sub.diagnostics()["planning_mean_bound"] == sub.mean_bound
