@@ -21,11 +21,11 @@ all 40 rounds. Every final agent is scored by one common scorer: line 9's L^(o) 
 **exact** posterior against that planner's own final adversary and line-9 etas (so a
 wider planning set cannot inflate its own score), and the gain is that score minus the
 same score at the start. The subset-mean row also reports its bound c and the measured
-max |mu_S - mu| / sigma_S on the states of two held-out true episodes. The closing line
-is the ratio of gain per second, subset-mean evolution over gradient play.
+max |mu_S - mu| / sigma_S on the states of two held-out true episodes. The closing lines
+are the ratios of gain per second, each evolution row over gradient play.
 
 Run: ``python benchmarks/planning_time.py [n] [rounds of the slow rows]`` (defaults
-2000 and 4; about 10 minutes on one quiet core).
+2000 and 4; about 25 minutes on a shared core).
 """
 
 from __future__ import annotations
@@ -158,8 +158,10 @@ def main(n: int, slow_rounds: int) -> None:
         f"{float((mu_s - mu).abs().max()):.2e}, max |mu_S - mu| / sigma_S = "
         f"{float(((mu_s - mu).abs() / sd_s).max()):.4f}"
     )
-    ratio = gains["evolution, subset mean"] / gains["gradient (exact)"]
-    print(f"subset_mean_evolution_vs_gradient_gain_per_second={ratio:.2f}")
+    for label in ("evolution, exact", "evolution, subset variance", "evolution, subset mean"):
+        name = label.replace("evolution, ", "").replace(" ", "_")
+        ratio = gains[label] / gains["gradient (exact)"]
+        print(f"evolution_{name}_vs_gradient_gain_per_second={ratio:.2f}")
 
 
 if __name__ == "__main__":
