@@ -47,7 +47,7 @@ from gp_rhc.planners import PlanningProblem, make_planner
 from gp_rhc.policies import adversary_policy, agent_policy
 from gp_rhc.solvers import line9
 
-LAM, B, BETA, ROUNDS = 50.0, 140.0, 1.0, 40
+LAM, B, BETA, ROUNDS, ITERS = 50.0, 140.0, 1.0, 40, 10  # ITERS: gradient steps per line
 
 
 def transitions(task, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -80,9 +80,9 @@ def exact_score(task, model, result, seed: int = 7) -> float:
         return float(objective(result.policy.vector()[None])[0])
 
 
-def plan_once(task, model, kind: str, rounds: int, iters: int, options: dict):
+def plan_once(task, model, kind: str, options: dict):
     """One planner's solve from zero parameters; the result and its wall time."""
-    config = PlannerConfig(kind=kind, iters=iters, particles=8, policy="rbf", options=options)
+    config = PlannerConfig(kind=kind, iters=ITERS, particles=8, policy="rbf", options=options)
     planner = make_planner(task, config, torch.Generator().manual_seed(0))
     problem = PlanningProblem(
         task, model, BETA, LAM, B, variant("rhc_ucrl"), torch.Generator().manual_seed(1)
@@ -96,27 +96,18 @@ def plan_once(task, model, kind: str, rounds: int, iters: int, options: dict):
 def main(n: int, slow_rounds: int) -> None:
     torch.set_num_threads(1)
     task = make("pendulum", variant="paper_code", smooth_cost=True)
+    if n < task.horizon:
+        raise SystemExit(f"n = {n}: the data are whole episodes, give n >= {task.horizon}")
     Z, Y = transitions(task, n // task.horizon, seed=0)
     model = ExactGPModel(5, 2, lengthscale=1.0, outputscale=0.25, noise=1e-4)
     model.set_data(Z, Y)
     evolution = {"pairs": 8, "inner_iters": 2}
+    subset = {"subset_size": 256, **evolution}
     rows = [
-        ("gradient (exact)", "gradient", 0, 10, {}),
-        ("evolution, exact", "evolution", slow_rounds, 10, {"rounds": slow_rounds, **evolution}),
-        (
-            "evolution, subset variance",
-            "evolution",
-            slow_rounds,
-            10,
-            {"rounds": slow_rounds, "subset_size": 256, **evolution},
-        ),
-        (
-            "evolution, subset mean",
-            "evolution",
-            ROUNDS,
-            10,
-            {"rounds": ROUNDS, "subset_size": 256, "subset_mean": True, **evolution},
-        ),
+        ("gradient (exact)", "gradient", {}),
+        ("evolution, exact", "evolution", {"rounds": slow_rounds, **evolution}),
+        ("evolution, subset variance", "evolution", {"rounds": slow_rounds, **subset}),
+        ("evolution, subset mean", "evolution", {"rounds": ROUNDS, "subset_mean": True, **subset}),
     ]
     start = SimpleNamespace(  # the common start: zero agent, centred adversary, the etas'
         policy=agent_policy(task, "rbf"),
@@ -132,8 +123,9 @@ def main(n: int, slow_rounds: int) -> None:
     )
     print("|---|---|---|---|---|---|")
     gains = {}
-    for label, kind, rounds, iters, options in rows:
-        result, seconds = plan_once(task, model, kind, rounds, iters, options)
+    for label, kind, options in rows:
+        rounds = options.get("rounds", 0)
+        result, seconds = plan_once(task, model, kind, options)
         d = result.diagnostics
         score = exact_score(task, model, result)
         if kind == "evolution":
@@ -142,7 +134,7 @@ def main(n: int, slow_rounds: int) -> None:
             shown = f"{episode:.0f}" + (" (projected)" if rounds < ROUNDS else " (measured)")
             rounds_cell, round_cell = str(rounds), f"{per_round:.2f}"
         else:
-            shown, rounds_cell, round_cell = f"{seconds:.0f} (measured)", f"{iters} iters", "-"
+            shown, rounds_cell, round_cell = f"{seconds:.0f} (measured)", f"{ITERS} iters", "-"
         gains[label] = (score - start_score) / seconds
         print(
             f"| {label} | {rounds_cell} | {round_cell} | {shown} | {score:.1f} | "

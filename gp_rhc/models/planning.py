@@ -35,7 +35,7 @@ import torch
 
 from gp_rhc.models.cholesky import robust_cholesky
 from gp_rhc.models.exact import ExactGPModel
-from gp_rhc.models.kernels import CrossKernel, evaluate
+from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate
 from gp_rhc.validation import require_float, require_int
 
 
@@ -74,14 +74,6 @@ def greedy_subset(model: ExactGPModel, size: int, tol: float) -> tuple[torch.Ten
     return torch.tensor(chosen, dtype=torch.long), left
 
 
-def _kernel_times(kernel, X1: torch.Tensor, X2: torch.Tensor, v: torch.Tensor, chunk=512):
-    """k(X1, X2) v [p, n1, 1] for v [p, n2, 1], in row blocks of ``chunk`` (O(chunk n2)
-    memory)."""
-    return torch.cat(
-        [evaluate(kernel, X1[i : i + chunk], X2) @ v for i in range(0, X1.shape[0], chunk)], 1
-    )
-
-
 def subset_mean_weights(
     model: ExactGPModel, subset: torch.Tensor, L_S: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -115,10 +107,11 @@ def subset_mean_weights(
     X, X_S = model.Z, model.Z[subset]
     with torch.no_grad():
         alpha = model.alpha  # [p, n, 1]
-        g_S = _kernel_times(model.kernel, X_S, X, alpha)  # g(X_S) [p, |S|, 1]
+        g_X = cross_times(model.kernel, X, X, alpha)  # g at the data, K alpha [p, n, 1]
+        g_S = g_X[:, subset]  # g(X_S) [p, |S|, 1]
         K_SS = evaluate(model.kernel, X_S, X_S)
         w = torch.cholesky_solve(g_S, robust_cholesky(K_SS, model.jitter, len(subset)))
-        norm_g = (alpha * _kernel_times(model.kernel, X, X, alpha)).sum((1, 2))
+        norm_g = (alpha * g_X).sum((1, 2))
         c2 = norm_g - 2 * (w * g_S).sum((1, 2)) + (w * (K_SS @ w)).sum((1, 2))
         w_prime = w + torch.cholesky_solve(g_S - K_SS @ w, L_S)
     return w_prime, c2.clamp_min(0.0).sqrt()
