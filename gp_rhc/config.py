@@ -136,6 +136,9 @@ class LedgerConfig:
     oracle: bool = setting(True, doc="compute pi* (regret is unknown without it)")
     oracle_iters: int = setting(100, 1, 10**6, doc="oracle gradient steps")
     oracle_restarts: int = setting(8, 1, 1000, doc="oracle starts")
+    oracle_seed: int | None = setting(
+        None, 0, 2**62, doc="seed of the oracle's solve (the run's if unset): one pi* per sweep"
+    )
     grid_points: int = setting(
         17, 0, 65, doc="exact grids (oracle, best-response starts) of <= 2-parameter classes; 0 off"
     )

@@ -56,9 +56,16 @@ from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, generator
 from gp_rhc.solvers import best_responses
 
 
-def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> dict | None:
+def oracle_record(
+    task, cfg: RunConfig, b: float, out: Path, run_hash: str, shared: Path | None = None
+) -> dict | None:
     """pi* of eqn:opt in the agent's policy class, solved once and cached in ``oracle.pt``
     (with the run's config hash: a cached oracle of another config is refused).
+
+    ``shared`` (a sweep's ``oracles`` folder) holds solves by their
+    [`oracle_inputs`][gp_rhc.runner.oracle_inputs] hash: a run whose pi* is already there
+    takes it instead of solving it again, so the cells of a sweep that share the oracle's
+    inputs (its seed ``ledger.oracle_seed`` included) share one pi*.
 
     Returns:
         None without an oracle (``ledger.oracle = false``: regret is unknown), else a dict:
@@ -66,16 +73,41 @@ def oracle_record(task, cfg: RunConfig, b: float, out: Path, run_hash: str) -> d
         ``feasible`` (robust utility >= b; when False pi* is the least infeasible policy
         and regret is measured against it), ``source`` ("gradient" or "grid"),
         ``unconstrained_reward`` (the best robust reward of any candidate, feasible or
-        not), ``candidates`` and ``policy`` (its state dict).
+        not), ``candidates``, ``policy`` (its state dict), ``seed`` (the seed of the solve)
+        and ``oracle_key`` (the hash of its inputs).
     """
     if not cfg.ledger.oracle:
         return None
     path = out / "oracle.pt"
     if path.exists():
         return load_artifact(path, "the cached oracle", run_hash)
-    record = {"config_hash": run_hash, **solve_oracle(task, cfg, b)}
+    key = config_hash(oracle_inputs(cfg, b))
+    pooled = None if shared is None else shared / f"oracle_{key}.pt"
+    if pooled is not None and pooled.exists():
+        solved = load_artifact(pooled, "the sweep's shared oracle", key)
+    else:
+        solved = {"config_hash": key, **solve_oracle(task, cfg, b)}
+        if pooled is not None:
+            pooled.parent.mkdir(parents=True, exist_ok=True)
+            atomic_save(solved, pooled)
+    record = {**solved, "config_hash": run_hash, "oracle_key": key}
     atomic_save(record, path)
     return record
+
+
+def oracle_seed(cfg: RunConfig) -> int:
+    """The seed of pi*'s solve: ``ledger.oracle_seed``, else the run's."""
+    return cfg.seed if cfg.ledger.oracle_seed is None else cfg.ledger.oracle_seed
+
+
+def oracle_inputs(cfg: RunConfig, b: float) -> dict:
+    """What pi*'s solve depends on: the config without what only the learner reads (the
+    algorithm, T, lam, the model, beta, the label), with the oracle's seed and b."""
+    inputs = cfg.to_dict()
+    for key in ("algorithm", "episodes", "lam", "lam_kappa", "label", "model", "beta"):
+        del inputs[key]
+    inputs.update(seed=oracle_seed(cfg), b=b)
+    return inputs
 
 
 def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
@@ -87,7 +119,7 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     planner that declares a finite ``policy_class`` (parameter vectors [N, P], the exact
     planner's grid), the best of those N agents by the ledger's protocol (theory/README.md
     choice 24: regret is against the best policy of the algorithm's class)."""
-    gen = generator(cfg.seed, ORACLE_STREAM)
+    gen = generator(oracle_seed(cfg), ORACLE_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     policy = agent_policy(task, cfg.planner.policy)
     finite = getattr(make_planner(task, cfg.planner, torch.Generator()), "policy_class", None)
@@ -132,6 +164,7 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
         "max_robust_utility": o.max_utility,
         "candidates": o.candidates,
         "policy": o.policy.state_dict(),
+        "seed": oracle_seed(cfg),
     }
 
 
@@ -430,6 +463,7 @@ def run(
     resume: bool = False,
     progress: bool = False,
     overwrite: bool = False,
+    shared_oracles: str | Path | None = None,
 ) -> dict:
     """Run (or continue) the experiment of ``cfg`` into the folder ``out``.
 
@@ -441,6 +475,8 @@ def run(
             another config is refused.
         progress: print one progress line an episode.
         overwrite: clear ``out`` first, whatever it holds.
+        shared_oracles: a folder of oracle solves shared with other runs (a sweep's
+            ``oracles``; [`oracle_record`][gp_rhc.runner.oracle_record]); None: solve here.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -459,7 +495,9 @@ def run(
         algo = start.algorithm or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
         columns = start.columns or [*COLUMNS, *algo.planner.diagnostic_columns]
         ledger = Ledger(out / "episodes.csv", start.lines, start.totals, columns)
-        oracle = oracle_record(task, cfg, b, out, run_hash)
+        oracle = oracle_record(
+            task, cfg, b, out, run_hash, None if shared_oracles is None else Path(shared_oracles)
+        )
         comparator = start.comparator or initial_comparator(task, cfg, oracle)
         for t in range(start.episode, cfg.episodes):
             t0 = time.perf_counter()
@@ -520,6 +558,7 @@ def oracle_summary(record: dict | None) -> dict:
         "oracle_feasible": record["feasible"],
         "oracle_margin": U - b,
         "oracle_source": record["source"],
+        "oracle_seed": record.get("seed"),
         "max_robust_utility": record["max_robust_utility"],
         "unconstrained_robust_reward": free,
         # (max_pi robust J_r - robust J_r of pi*) / max_pi robust J_r: > 0 where b binds

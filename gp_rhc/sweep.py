@@ -25,11 +25,14 @@ trajectory of the first RHC-UCRL cell, lowest seed, for the trajectory figure:
 [`worst_case_trajectory`][gp_rhc.audit.worst_case_trajectory]).
 
 Each cell runs into ``out/<task>_<algorithm>_lam<lam>[_<variant>]_s<seed>`` and is
-audited there (exact models). A cell is finished when its folder holds the complete,
-audited results of the cell's current config (the config hash in ``summary.json`` and
-``audit/constants.json``); an unfinished one resumes; a stale one (its folder holds
-another config, e.g. after the base file changed) is cleared and rerun, or refused with
-``keep_stale``. The sweep's figures draw its own cells only.
+audited there (exact models). Its oracle pi* is solved once per set of oracle inputs
+and kept in ``out/oracles`` (``runner.oracle_inputs``): cells that differ only in the
+algorithm, lam, the model or beta share it, and with ``ledger.oracle_seed`` set the
+seeds share it too (one comparator for the sweep). A cell is finished when its folder
+holds the complete, audited results of the cell's current config (the config hash in
+``summary.json`` and ``audit/constants.json``); an unfinished one resumes; a stale one
+(its folder holds another config, e.g. after the base file changed) is cleared and
+rerun, or refused with ``keep_stale``. The sweep's figures draw its own cells only.
 ``backend="submitit"`` sends the same cells as a Slurm array (or, with ``cluster="local"``,
 runs them through submitit's local executor).
 """
@@ -247,7 +250,8 @@ def run_cell(cell: Cell, audit: dict | None = None, overwrite: bool = False) -> 
     from gp_rhc.runner import run
 
     cfg = cell.config()
-    summary = run(cfg, cell.out, overwrite=overwrite, progress=True)
+    shared = Path(cell.out).parent / "oracles"  # one pi* per set of oracle inputs
+    summary = run(cfg, cell.out, overwrite=overwrite, progress=True, shared_oracles=shared)
     if auditable(cfg):  # audit in the worker: the figures need its constants
         audit_run(cell.out, AuditOptions(**(audit or {})), force=False, progress=True)
     return {**summary, "cell": cell.name}

@@ -240,3 +240,39 @@ def test_an_infeasible_oracle_is_flagged_from_config_to_figure(tmp_path, capsys)
     assert "0/1 **(regret against the least-infeasible)**" in summarize.summarize(tmp_path / "out")
     bounds = (tmp_path / "out" / "figures" / "bounds.csv").read_text()
     assert "[oracle infeasible in 100% of episodes]" in bounds
+
+
+def test_seeds_share_one_oracle_through_a_shared_folder(tmp_path, monkeypatch):
+    """With ``ledger.oracle_seed`` the runs of other seeds take pi* from the shared
+    folder instead of solving it again, and the pi* they take is the one the oracle
+    seed's own run solves; without it each seed solves its own; a shared file of other
+    inputs is refused."""
+    import gp_rhc.runner as runner
+    from gp_rhc.integrity import IntegrityError
+
+    solves = []
+    solve = runner.solve_oracle
+    monkeypatch.setattr(runner, "solve_oracle", lambda *a: solves.append(1) or solve(*a))
+    shared = tmp_path / "oracles"
+
+    def oracle_of(name, seed, **ledger):
+        cfg = load_config(TINY, seed=seed, episodes=1, ledger=ledger or None)
+        summary = run(cfg, tmp_path / name, shared_oracles=shared if ledger else None)
+        return summary, torch.load(tmp_path / name / "oracle.pt", weights_only=False)
+
+    _, reference = oracle_of("seed3", 3)  # the oracle seed's own run, nothing shared
+    summaries, records = zip(
+        *(oracle_of(f"s{seed}", seed, oracle_seed=3) for seed in (0, 1)), strict=True
+    )
+    assert len(solves) == 2  # the reference and seed 0 solved; seed 1 took seed 0's
+    for summary, record in zip(summaries, records, strict=True):
+        assert summary["oracle_seed"] == 3
+        assert record["robust_reward"] == reference["robust_reward"]
+        for key, value in reference["policy"].items():
+            assert torch.equal(record["policy"][key], value)
+    own, _ = oracle_of("s1_own", 1, oracle_seed=1)  # other inputs: solved again
+    assert len(solves) == 3 and own["oracle_seed"] == 1
+    (pooled,) = [p for p in shared.iterdir() if p.name == f"oracle_{records[0]['oracle_key']}.pt"]
+    torch.save({**torch.load(pooled, weights_only=False), "config_hash": "other"}, pooled)
+    with pytest.raises(IntegrityError, match="shared oracle"):
+        oracle_of("s2", 2, oracle_seed=3)
