@@ -10,7 +10,12 @@ get the same wall time, and report their best iterate:
 
 - ``gradient``: Adam on the autograd gradient of the objective (what gradient play does
   for the agent);
-- ``es``: antithetic evolution strategies (``gp_rhc.evolution.es_maximise``, 16 pairs).
+- ``es``: antithetic evolution strategies (``gp_rhc.evolution.es_maximise``, 16 pairs);
+- ``es, GP mean``: the same ES on the mean of an exact GP (``rbf_angles``, the
+  evolution config's hyperparameters) fitted to ``MODEL_EPISODES`` episodes of uniformly
+  random torques and pushes from random starts (1,000 true transitions), the greedy
+  planner's model: is the GP's mean good enough for a swing-up found in it to work on
+  the true f? Its "best L" is the best iterate's value on the true f (training starts).
 
 The best iterate is scored on 64 held-out starts in the published code's units (logged
 reward, 20 * sum(-c / 50); logged cost, steps with |th| > 0.5; published runs plateau at
@@ -29,9 +34,11 @@ import torch
 from gp_rhc.envs import make
 from gp_rhc.evolution import es_maximise, rectified_objective
 from gp_rhc.hallucination import CommonNoise, rollout_path, true_step
+from gp_rhc.models.exact import ExactGPModel
+from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.policies import adversary_policy, agent_policy
 
-LAM, B, STARTS, HELD_OUT = 50.0, 140.0, 32, 64
+LAM, B, STARTS, HELD_OUT, MODEL_EPISODES = 50.0, 140.0, 32, 64, 5
 
 
 def adam_ascent(objective, theta, seconds: float, lr: float = 0.03):
@@ -50,6 +57,36 @@ def adam_ascent(objective, theta, seconds: float, lr: float = 0.03):
         opt.step()
         it += 1
     return best, best_value, it
+
+
+def random_data_model(task, episodes: int, g: torch.Generator) -> ExactGPModel:
+    """The exact GP (``rbf_angles``, lengthscale 1, outputscale 0.25, noise 1e-4) of
+    ``episodes`` true episodes under uniformly random torques and pushes."""
+    s = task.initial_state(episodes, g)
+    Z, Y = [], []
+    for _ in range(task.horizon):
+        _, a, abar = task.split(task.sample_box(episodes, g))  # uniform on the boxes
+        nxt = task.f(s, a, abar)
+        Z.append(torch.cat([s, a, abar], -1))
+        Y.append(nxt - s)
+        s = nxt
+    model = ExactGPModel(
+        task.input_dim, task.state_dim, "rbf_angles", 1.0, 0.25, 1e-4, angles=task.angles
+    )
+    model.set_data(torch.cat(Z), torch.cat(Y))
+    return model
+
+
+def mean_step(posterior):
+    """The transition s' = s + mu(s, a, abar) of the model's mean, for ``rollout_sums``."""
+
+    def step_of(noise):
+        def step(s, a, abar, h):
+            return s + posterior.predict(torch.cat([s, a, abar], -1))[0]
+
+        return step
+
+    return step_of
 
 
 def held_out(task, policy, adversary, theta) -> tuple[float, float]:
@@ -82,6 +119,12 @@ def main(seconds: float) -> None:
     rows["gradient"] = (iters, time.perf_counter() - t0, value, best)
     res = es_maximise(objective, theta0, 10**9, g, pairs=16, seconds=seconds)
     rows["es"] = (res.iterations, res.seconds, res.value, res.theta)
+    posterior = SubsetPosterior(random_data_model(task, MODEL_EPISODES, g), 64)
+    in_model = rectified_objective(task, policy, adversary, mean_step(posterior), noise, LAM, B)
+    res = es_maximise(in_model, theta0, 10**9, g, pairs=16, seconds=seconds)
+    with torch.no_grad():
+        on_f = float(objective(res.theta[None])[0])
+    rows["es, GP mean"] = (res.iterations, res.seconds, on_f, res.theta)
     print(f"start: L = {start:.1f} on the {STARTS} training starts; {seconds:.0f} s each\n")
     print(
         "| optimiser | iterations | seconds | best L | L gain / s "
@@ -97,6 +140,7 @@ def main(seconds: float) -> None:
         print("| " + " | ".join(map(str, cells)) + " |")
     ratio = gain["es"] / gain["gradient"] if gain["gradient"] > 0 else float("inf")
     print(f"\nes_vs_gradient_gain_per_second={ratio:.2f}")
+    print(f"gp_mean_vs_true_f_gain_per_second={gain['es, GP mean'] / gain['es']:.2f}")
 
 
 if __name__ == "__main__":

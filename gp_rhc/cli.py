@@ -94,7 +94,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     s = oracle_summary(solve_oracle(task, cfg, b))
     print(
-        f"{args.config}: task {cfg.task}, H = {task.horizon}, b = {b:.4g}, seed {cfg.seed} "
+        f"{args.config}: task {cfg.task}, H = {task.horizon}, b = {b:.4g}, oracle seed "
+        f"{s['oracle_seed']} "
         f"(oracle solved in {time.perf_counter() - t0:.1f} s, source: {s['oracle_source']})"
     )
     print(

@@ -188,10 +188,21 @@ class RBFPolicy(BoxPolicy):
         self.c = nn.Parameter(torch.zeros(self.output_dim, dtype=torch.float64))
 
     def basis(self, x: torch.Tensor) -> torch.Tensor:
-        """phi(x) [..., m] on inputs [..., d]."""
-        delta = x[..., self.seen].unsqueeze(-2) - self.centers
-        delta = torch.where(self.angle, 2.0 * torch.sin(0.5 * delta), delta)
-        return torch.exp(-0.5 * (delta * self.inv_lengthscale).pow(2).sum(-1))
+        """phi(x) [..., m] on inputs [..., d], as one matrix product.
+
+        With w_k = 1 / l_k^2 the exponent -d^2 / 2 expands: an angle's chord^2 is
+        2 - 2 (cos y cos c + sin y sin c), any other input's delta^2 is y^2 - 2 y c + c^2,
+        so -d^2 / 2 = a(y) + b(c) + F(y) G(c)^T with F(y) = w (cos y, sin y | y) and
+        G(c) = (cos c, sin c | c): a [..., f'] x [f', m] product instead of an [..., m, f]
+        tensor of differences (4-5x faster at 528 inputs and 100 centres; equal to the
+        direct form to rounding, ``tests/test_policies.py``).
+        """
+        y, c, w, a = x[..., self.seen], self.centers, self.inv_lengthscale.pow(2), self.angle
+        F = torch.cat([torch.cos(y[..., a]), torch.sin(y[..., a]), y[..., ~a]], -1)
+        G = torch.cat([torch.cos(c[:, a]), torch.sin(c[:, a]), c[:, ~a]], -1)
+        b = -0.5 * (c[:, ~a].pow(2) * w[~a]).sum(-1) - w[a].sum()  # [m]
+        a_y = -0.5 * (y[..., ~a].pow(2) * w[~a]).sum(-1, keepdim=True)  # [..., 1]
+        return torch.exp((a_y + b + (F * torch.cat([w[a], w[a], w[~a]])) @ G.T).clamp_max(0.0))
 
     def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
         return self.basis(x) @ self.W.T + self.c

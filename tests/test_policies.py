@@ -114,6 +114,28 @@ def test_periodic_rbf_policy_is_periodic_in_its_angles_only():
         assert (euclid(x + turn) - euclid(x)).abs().max() > 1e-2
 
 
+def test_rbf_basis_equals_the_direct_distance_form():
+    """phi_i(x) = exp(-sum_k delta_k^2 / (2 l_k^2)), delta_k the chord 2 sin((y_k - c_k)/2)
+    of an angle and y_k - c_k otherwise, computed centre by centre (read inputs 0 and 2,
+    input 2 an angle, two lengthscales); and two values by hand: 1 at a centre, and
+    exp(-(2 / l)^2 / 2) half a turn away in the angle."""
+    g = torch.Generator().manual_seed(6)
+    centers = torch.rand(7, 2, generator=g, dtype=torch.float64) * 6 - 3
+    ls = torch.tensor([0.7, 1.3], dtype=torch.float64)
+    pol = RBFPolicy(3, LOW, HIGH, centers=centers, lengthscale=ls, periodic=[2], features=[0, 2])
+    x = torch.rand(4, 5, 3, generator=g, dtype=torch.float64) * 16 - 8
+    direct = torch.empty(4, 5, 7, dtype=torch.float64)
+    for i, (c0, c2) in enumerate(centers):
+        d0 = (x[..., 0] - c0) / ls[0]
+        d2 = 2 * torch.sin((x[..., 2] - c2) / 2) / ls[1]
+        direct[..., i] = torch.exp(-0.5 * (d0**2 + d2**2))
+    assert torch.allclose(pol.basis(x), direct, rtol=1e-12, atol=1e-14)
+    at = torch.tensor([[centers[3, 0], 9.0, centers[3, 1] + torch.pi]], dtype=torch.float64)
+    assert pol.basis(at)[0, 3].item() == pytest.approx(torch.exp(-0.5 * (2 / ls[1]) ** 2).item())
+    at[0, 2] -= torch.pi
+    assert pol.basis(at)[0, 3].item() == pytest.approx(1.0, abs=1e-14)
+
+
 def test_default_rbf_agent_covers_the_state_box_with_periodic_angles():
     """`agent_policy(task, "rbf")` (what `planner.policy = "rbf"` builds): centres in the
     state box (angles in [-pi, pi)), the pendulum's angle periodic, a record round trip."""
