@@ -193,10 +193,18 @@ def hallucinated_objective(hm, policy: BoxPolicy, adversary: BoxPolicy, eta_r, e
     """theta [B, P] -> the program's L^(o) [B] (J_r with ``eta_r``, J_u with ``eta_u``, as
     [`HallucinatedModel.J_pair`][gp_rhc.hallucination.HallucinatedModel.J_pair]) of
     ``policy``'s class at each parameter vector: one batched rollout of 2B copies of the
-    model's common noise, the first B hallucinated by eta_r, the last B by eta_u."""
+    model's common noise, the first B hallucinated by eta_r, the last B by eta_u. Where
+    both halves would be the same rollout (the mean model of a variant that does not
+    hallucinate, or one joint eta) it is B copies, J_r and J_u read from the same ones."""
+    same = hm.mean_only or eta_r is eta_u
 
     def objective(thetas: torch.Tensor) -> torch.Tensor:
         B = thetas.shape[0]
+        if same:
+            J_r, J_u = population_sums(
+                hm.task, policy, thetas, adversary, lambda nz: hm.step(eta_r, nz), hm.noise
+            )
+            return program.combine(J_r.mean(-1), J_u.mean(-1))
 
         def eta(z: torch.Tensor) -> torch.Tensor:
             return torch.cat([eta_r(z[:B]), eta_u(z[B:])])

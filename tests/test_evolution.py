@@ -6,7 +6,12 @@ import pytest
 import torch
 
 from gp_rhc.envs import make
-from gp_rhc.evolution import centred_ranks, es_maximise, rectified_objective
+from gp_rhc.evolution import (
+    centred_ranks,
+    es_maximise,
+    hallucinated_objective,
+    rectified_objective,
+)
 from gp_rhc.hallucination import CommonNoise, true_J, true_step
 from gp_rhc.policies import adversary_policy, agent_policy
 
@@ -67,6 +72,35 @@ def test_rectified_objective_is_each_members_own_rollout():
             assert math.isclose(float(batched[k]), float(alone), rel_tol=1e-12)
     with pytest.raises(TypeError, match="vectorised"):
         rectified_objective(task, agent_policy(task, "mlp"), adversary, None, noise, lam, b)
+
+
+@pytest.mark.parametrize("case", ["separate", "joint", "mean model"])
+def test_hallucinated_objective_is_each_members_own_pair_of_rollouts(case):
+    """Row k of the batched L^(o) is program.combine of J_pair's (J_r with eta_r, J_u with
+    eta_u) for the agent at theta_k alone: with two etas (2B rollouts), one joint eta
+    and the mean model (B rollouts serve both halves)."""
+    from gp_rhc.hallucination import HallucinatedModel
+    from gp_rhc.policies import eta_policy
+    from gp_rhc.solvers import line9
+    from tests.test_exact_planner import world
+
+    task, _, model = world()
+    g = torch.Generator().manual_seed(5)
+    policy, adversary = agent_policy(task), adversary_policy(task).randomize(g)
+    eta_r = eta_policy(task).randomize(g, 2.0)
+    eta_u = eta_r if case == "joint" else eta_policy(task).randomize(g, 2.0)
+    hm = HallucinatedModel(
+        task, model, 1.5, CommonNoise.draw(task, 3, g), mean_only=case == "mean model"
+    )
+    program = line9(5.0, 2.0, eta_mode="joint" if case == "joint" else "separate")
+    thetas = torch.randn(4, policy.vector().numel(), generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        batched = hallucinated_objective(hm, policy, adversary, eta_r, eta_u, program)(thetas)
+        for k in range(4):
+            policy.set_vector(thetas[k])
+            J_r, J_u = hm.J_pair(policy, adversary, eta_r, eta_u)
+            alone = program.combine(J_r.value, J_u.value)
+            assert math.isclose(float(batched[k]), float(alone), rel_tol=1e-12)
 
 
 def test_evolution_planner_climbs_line9_by_the_exact_dp_score():
