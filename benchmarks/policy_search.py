@@ -14,8 +14,10 @@ get the same wall time, and report their best iterate:
 - ``es, GP mean``: the same ES on the mean of an exact GP (``rbf_angles``, the
   evolution config's hyperparameters) fitted to ``MODEL_EPISODES`` episodes of uniformly
   random torques and pushes from random starts (1,000 true transitions), the greedy
-  planner's model: is the GP's mean good enough for a swing-up found in it to work on
-  the true f? Its "best L" is the best iterate's value on the true f (training starts).
+  planner's model, on ``MODEL_STARTS`` of the training starts (the evolution config's
+  8 particles: each step reads kernel rows of all 1,000 points): is the GP's mean good
+  enough for a swing-up found in it to work on the true f? Its "best L" is the best
+  iterate's value on the true f (all training starts).
 
 The best iterate is scored on 64 held-out starts in the published code's units (logged
 reward, 20 * sum(-c / 50); logged cost, steps with |th| > 0.5; published runs plateau at
@@ -38,7 +40,7 @@ from gp_rhc.models.exact import ExactGPModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.policies import adversary_policy, agent_policy
 
-LAM, B, STARTS, HELD_OUT, MODEL_EPISODES = 50.0, 140.0, 32, 64, 5
+LAM, B, STARTS, HELD_OUT, MODEL_EPISODES, MODEL_STARTS = 50.0, 140.0, 32, 64, 5, 8
 
 
 def adam_ascent(objective, theta, seconds: float, lr: float = 0.03):
@@ -120,7 +122,8 @@ def main(seconds: float) -> None:
     res = es_maximise(objective, theta0, 10**9, g, pairs=16, seconds=seconds)
     rows["es"] = (res.iterations, res.seconds, res.value, res.theta)
     posterior = SubsetPosterior(random_data_model(task, MODEL_EPISODES, g), 64)
-    in_model = rectified_objective(task, policy, adversary, mean_step(posterior), noise, LAM, B)
+    few = CommonNoise(noise.s0[:MODEL_STARTS], noise.steps[:MODEL_STARTS])
+    in_model = rectified_objective(task, policy, adversary, mean_step(posterior), few, LAM, B)
     res = es_maximise(in_model, theta0, 10**9, g, pairs=16, seconds=seconds)
     with torch.no_grad():
         on_f = float(objective(res.theta[None])[0])
