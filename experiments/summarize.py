@@ -67,9 +67,12 @@ def lemma_shares(group) -> dict:
 def oracle_cells(summaries: list[dict], group) -> str:
     """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs
     (on its own solve's noise) and in what share of episodes it missed b on the fresh
-    evaluation noise, the binding gap, and the episodes in which a played policy beat it."""
+    evaluation noise, the binding gap, and the episodes in which a played policy beat it;
+    "unknown" in each where the runs solved no oracle (``ledger.oracle = false``)."""
     b = summaries[0]["b"]
     feasible = [s.get("oracle_feasible") for s in summaries]
+    if all(f is None for f in feasible):  # ledger.oracle = false: nothing to report
+        return f"| unknown | unknown / {b:.3g} | unknown (no oracle) | unknown | unknown "
     n_feasible = sum(bool(f) for f in feasible)
     beaten = sum(len(s.get("episodes_oracle_beaten", [])) for s in summaries)
     gap = [s.get("binding_gap", math.nan) for s in summaries]
@@ -157,7 +160,7 @@ def summarize(path: str | Path) -> str:
         lines.append(
             f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
             f"| {_ci([r.col('V_T')[-1] for r in group])} "
-            f"| {slope:.2f} [{lo:.2f}, {hi:.2f}] "
+            f"| {f'{slope:.2f} [{lo:.2f}, {hi:.2f}]' if math.isfinite(slope) else 'unknown'} "
             f"| {_ci([r.col('robust_J_r')[-3:].mean() for r in group])} "
             f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
             f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "

@@ -317,7 +317,11 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
         R = [r.col("R_T") for r in group]
         slope, lo, hi = fit_loglog_slope(R)
         t, m, w = mean_band(R)
-        name = f"{label}: R_T, slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
+        name = (
+            f"{label}: R_T, slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
+            if np.isfinite(slope)
+            else f"{label}: R_T unknown (no oracle)"
+        )
         if label in infeasible:
             name += f" [oracle infeasible in {100 * share[label]:.0f}% of episodes]"
         _band(ax[0], table, name, "R_T", t, _positive(m), w, color=color, clip=(_floor(m), None))

@@ -20,6 +20,18 @@ from gp_rhc.runner import run
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
 
 
+def summarize_module():
+    """experiments/summarize.py (a script, not a package module), imported."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "summarize", Path(__file__).parents[1] / "experiments" / "summarize.py"
+    )
+    summarize = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(summarize)
+    return summarize
+
+
 def rows(out):
     with open(Path(out) / "episodes.csv") as fh:
         return list(csv.DictReader(fh))
@@ -214,7 +226,6 @@ def test_an_infeasible_oracle_is_flagged_from_config_to_figure(tmp_path, capsys)
     """b = H = 5 asks for u = 1 at every step against the worst adversary: no policy
     reaches it. `gp-rhc check` says so, and so do the ledger, summary.json, the RESULTS
     table and the bounds figure."""
-    import importlib.util
 
     from gp_rhc.cli import main
 
@@ -232,14 +243,19 @@ def test_an_infeasible_oracle_is_flagged_from_config_to_figure(tmp_path, capsys)
     summary = json.loads((cell / "summary.json").read_text())
     assert summary["oracle_feasible"] is False and summary["oracle_robust_utility"] < 5.0
     assert all(r["oracle_feasible"] == "False" for r in rows(cell))
-    spec = importlib.util.spec_from_file_location(
-        "summarize", Path(__file__).parents[1] / "experiments" / "summarize.py"
-    )
-    summarize = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(summarize)
+    summarize = summarize_module()
     assert "0/1 **(regret against the least-infeasible)**" in summarize.summarize(tmp_path / "out")
     bounds = (tmp_path / "out" / "figures" / "bounds.csv").read_text()
     assert "[oracle infeasible in 100% of episodes]" in bounds
+
+
+def test_a_run_without_an_oracle_reports_its_oracle_as_unknown():
+    """``ledger.oracle = false``: the RESULTS table's oracle cells say unknown, never
+    "0/N feasible (regret against the least-infeasible)"."""
+    summarize = summarize_module()
+    summaries = [{"b": 2.0, "oracle_robust_reward": None, "oracle_feasible": None}] * 2
+    cells = summarize.oracle_cells(summaries, [])
+    assert "unknown (no oracle)" in cells and "least-infeasible" not in cells
 
 
 def test_seeds_share_one_oracle_through_a_shared_folder(tmp_path, monkeypatch):
