@@ -201,18 +201,16 @@ def hallucinated_objective(hm, policy: BoxPolicy, adversary: BoxPolicy, eta_r, e
     def objective(thetas: torch.Tensor) -> torch.Tensor:
         B = thetas.shape[0]
         if same:
-            J_r, J_u = population_sums(
-                hm.task, policy, thetas, adversary, lambda nz: hm.step(eta_r, nz), hm.noise
-            )
-            return program.combine(J_r.mean(-1), J_u.mean(-1))
+            copies, eta = thetas, eta_r
+        else:
+            copies = torch.cat([thetas, thetas])
 
-        def eta(z: torch.Tensor) -> torch.Tensor:
-            return torch.cat([eta_r(z[:B]), eta_u(z[B:])])
+            def eta(z: torch.Tensor) -> torch.Tensor:
+                return torch.cat([eta_r(z[:B]), eta_u(z[B:])])
 
-        both = torch.cat([thetas, thetas])
         J_r, J_u = population_sums(
-            hm.task, policy, both, adversary, lambda nz: hm.step(eta, nz), hm.noise
+            hm.task, policy, copies, adversary, lambda nz: hm.step(eta, nz), hm.noise
         )
-        return program.combine(J_r[:B].mean(-1), J_u[B:].mean(-1))
+        return program.combine(J_r[:B].mean(-1), J_u[-B:].mean(-1))
 
     return objective
