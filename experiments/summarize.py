@@ -24,10 +24,10 @@ import numpy as np
 
 from gp_rhc.audit import LEMMAS
 from gp_rhc.plotting import (
-    fit_loglog_slope,
     group_runs,
     load_runs,
     oracle_infeasible_share,
+    slope_text,
 )
 
 
@@ -155,12 +155,11 @@ def summarize(path: str | Path) -> str:
     ]
     audits = []
     for label, group in group_runs(runs).items():
-        slope, lo, hi = fit_loglog_slope([r.col("R_T") for r in group])
         oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
         lines.append(
             f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
             f"| {_ci([r.col('V_T')[-1] for r in group])} "
-            f"| {f'{slope:.2f} [{lo:.2f}, {hi:.2f}]' if math.isfinite(slope) else 'unknown'} "
+            f"| {slope_text([r.col('R_T') for r in group])} "
             f"| {_ci([r.col('robust_J_r')[-3:].mean() for r in group])} "
             f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
             f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "

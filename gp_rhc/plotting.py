@@ -152,6 +152,18 @@ def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
     return m, m - w, m + w
 
 
+def slope_text(series: list[np.ndarray]) -> str:
+    """[`fit_loglog_slope`][gp_rhc.plotting.fit_loglog_slope] of the R_T ``series`` as
+    "slope [lo, hi]"; "unknown (no oracle)" where every R_T is unknown, and "undefined
+    (R_T > 0 in < 3 episodes)" where too few episodes have a positive R_T to fit one."""
+    slope, lo, hi = fit_loglog_slope(series)
+    if math.isfinite(slope):
+        return f"{slope:.2f} [{lo:.2f}, {hi:.2f}]"
+    if all(np.isnan(R).all() for R in series):
+        return "unknown (no oracle)"
+    return "undefined (R_T > 0 in < 3 episodes)"
+
+
 def log10_bounds(run: RunData) -> dict | None:
     """Per-T log10 of thm:1's explicit bounds for one run (bounds.log10_regret_bound and
     log10_violation_bound with beta_T = max_{t <= T} beta_t, the run's C, and Gamma_T from
@@ -315,13 +327,8 @@ def plot_bounds(runs: list[RunData], out_dir: Path) -> Path:
         color = f"C{k}"
         H, b = group[0].task.horizon, group[0].threshold
         R = [r.col("R_T") for r in group]
-        slope, lo, hi = fit_loglog_slope(R)
         t, m, w = mean_band(R)
-        name = (
-            f"{label}: R_T, slope {slope:.2f} [{lo:.2f}, {hi:.2f}]"
-            if np.isfinite(slope)
-            else f"{label}: R_T unknown (no oracle)"
-        )
+        name = f"{label}: R_T, slope {slope_text(R)}"
         if label in infeasible:
             name += f" [oracle infeasible in {100 * share[label]:.0f}% of episodes]"
         _band(ax[0], table, name, "R_T", t, _positive(m), w, color=color, clip=(_floor(m), None))

@@ -9,7 +9,7 @@ import pytest
 
 from gp_rhc.audit import AuditOptions, audit_run
 from gp_rhc.config import load_config
-from gp_rhc.plotting import fit_loglog_slope, mean_band, plot_all
+from gp_rhc.plotting import fit_loglog_slope, mean_band, plot_all, slope_text
 from gp_rhc.runner import run
 
 THEORY = Path(__file__).parent / "fixtures" / "rkhs_theory.toml"
@@ -53,6 +53,16 @@ def test_every_figure_renders_with_its_series(tmp_path):
     table = summarize.summarize(tmp_path)
     assert "| rhc_ucrl | 2 |" in table and "| transition_bind |" in table
     assert "| rhc_ucrl | 8/8 | 8/8 |" in table  # 2 seeds x 4 episodes, all held
+
+
+def test_slope_text_tells_unknown_regret_from_an_unfittable_slope():
+    """R_T ~ sqrt(T) reads "0.50 [...]"; a run without an oracle (R_T all NaN) reads
+    unknown; negative R_T (robustly infeasible play beating pi*) has no log-log slope,
+    which is not the same as an unknown regret."""
+    T = np.arange(1, 21, dtype=float)
+    assert slope_text([3 * T**0.5, 2 * T**0.5]).startswith("0.50 [")
+    assert slope_text([np.full(20, np.nan)] * 2) == "unknown (no oracle)"
+    assert slope_text([-T, -2 * T]) == "undefined (R_T > 0 in < 3 episodes)"
 
 
 def test_mean_band_and_loglog_slope():
