@@ -35,10 +35,10 @@ import torch
 
 from gp_rhc.envs import make
 from gp_rhc.evolution import es_maximise, rectified_objective
-from gp_rhc.hallucination import CommonNoise, rollout_path, true_step
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.models.exact import ExactGPModel
 from gp_rhc.models.planning import SubsetPosterior
-from gp_rhc.policies import adversary_policy, agent_policy
+from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
 
 LAM, B, STARTS, HELD_OUT, MODEL_EPISODES, MODEL_STARTS = 50.0, 140.0, 32, 64, 5, 8
 
@@ -79,18 +79,6 @@ def random_data_model(task, episodes: int, g: torch.Generator) -> ExactGPModel:
     return model
 
 
-def mean_step(posterior):
-    """The transition s' = s + mu(s, a, abar) of the model's mean, for ``rollout_sums``."""
-
-    def step_of(noise):
-        def step(s, a, abar, h):
-            return s + posterior.predict(torch.cat([s, a, abar], -1))[0]
-
-        return step
-
-    return step_of
-
-
 def held_out(task, policy, adversary, theta) -> tuple[float, float]:
     """Logged reward and cost of the policy at ``theta`` on the held-out starts."""
     policy.set_vector(theta)
@@ -123,7 +111,13 @@ def main(seconds: float) -> None:
     rows["es"] = (res.iterations, res.seconds, res.value, res.theta)
     posterior = SubsetPosterior(random_data_model(task, MODEL_EPISODES, g), 64)
     few = CommonNoise(noise.s0[:MODEL_STARTS], noise.steps[:MODEL_STARTS])
-    in_model = rectified_objective(task, policy, adversary, mean_step(posterior), few, LAM, B)
+    greedy = HallucinatedModel(task, posterior, 1.0, few, mean_only=True)  # s' = s + mu
+    eta = eta_policy(task)  # read, but multiplied by beta = 0
+
+    def mean_step(nz: CommonNoise):
+        return greedy.step(eta, nz)
+
+    in_model = rectified_objective(task, policy, adversary, mean_step, few, LAM, B)
     res = es_maximise(in_model, theta0, 10**9, g, pairs=16, seconds=seconds)
     with torch.no_grad():
         on_f = float(objective(res.theta[None])[0])
