@@ -44,13 +44,9 @@ def test_every_figure_renders_with_its_series(tmp_path):
         rows = [r for r in csv.DictReader(fh) if r["series"] == "log10_bound_R_T"]
     assert len(rows) == 4 and all(math.isfinite(float(r["mean"])) for r in rows)
     # the experiments' result table reads the same runs
-    import importlib.util
+    from tests.test_runner import summarize_module
 
-    path = Path(__file__).parents[1] / "experiments" / "summarize.py"
-    spec = importlib.util.spec_from_file_location("summarize", path)
-    summarize = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(summarize)
-    table = summarize.summarize(tmp_path)
+    table = summarize_module().summarize(tmp_path)
     assert "| rhc_ucrl | 2 |" in table and "| transition_bind |" in table
     assert "| rhc_ucrl | 8/8 | 8/8 |" in table  # 2 seeds x 4 episodes, all held
 
