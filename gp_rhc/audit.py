@@ -47,7 +47,7 @@ from gp_rhc import bounds
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import IntegrityError, atomic_write_text, config_hash
 from gp_rhc.policies import eta_policy
-from gp_rhc.records import EpisodeRecord, model_data, read_records
+from gp_rhc.records import EpisodeRecord, model_data, read_records, read_warmup
 from gp_rhc.seeding import AUDIT_STREAM, TRAJECTORY_STREAM, generator
 from gp_rhc.solvers import Player, best_response, gradient_play, hallucinated_value
 from gp_rhc.validation import require_int
@@ -190,9 +190,14 @@ def rebuild_model(task, cfg, data: tuple[torch.Tensor, torch.Tensor], record: Ep
     targets [n, p], every episode's, in order)."""
     from gp_rhc.models.base import build_model
 
+    n = record.n_data
+    if data[0].shape[0] < n:
+        raise IntegrityError(
+            f"episode {record.episode} was planned on {n} transitions and the run's records "
+            f"hold {data[0].shape[0]} (is its played/warmup.json missing?); rerun the run"
+        )
     model = build_model(task, cfg.model, cfg.seed)
     model.load_hyperparameters(record.hyperparameters)
-    n = record.n_data
     if n:
         model.set_data(data[0][:n], data[1][:n])
     return model
@@ -376,15 +381,15 @@ def _algorithm_rows(task, b, rec, hm, sigma_sum, P, K, row_csv, opts, gen) -> li
     return rows
 
 
-def run_constants(task, cfg, records: list[EpisodeRecord], opts: AuditOptions, gen) -> dict:
+def run_constants(task, cfg, records: list[EpisodeRecord], data, opts: AuditOptions, gen) -> dict:
     """Run-wide constants of thm:1: L_sigma (estimated per audited episode, on uniform
     points of the box and the data so far: with ``opts.every > 1`` its maximum is over
     the audited episodes only), the largest L_pi, L_pibar and L_sigma over the
     episodes, C from them, and beta_T = max_t beta_t (the last record's beta after its
-    data included)."""
+    data included). ``data``: the model's transitions in order
+    ([`model_data`][gp_rhc.records.model_data])."""
     from gp_rhc.bounds import C_constant, estimate_L_sigma
 
-    data = model_data(records)
     L_sigma = {}
     last = records[-1].episode
     for rec in (r for r in records if opts.audited(r.episode, last)):
@@ -509,9 +514,10 @@ def audit_run(
     if not done:
         raise FileNotFoundError(f"{run_dir / 'episodes.csv'} holds no episode yet")
     records = read_records(run_dir, done, run_hash)
-    data = model_data(records)
+    warmup = read_warmup(run_dir, cfg.warmup_episodes * task.horizon, run_hash)
+    data = model_data(records, warmup)
     gen = generator(cfg.seed, AUDIT_STREAM)
-    K = run_constants(task, cfg, records, opts, gen)
+    K = run_constants(task, cfg, records, data, opts, gen)
     rows, errors = [], []
     for rec in (r for r in records if opts.audited(r.episode, done)):
         t0 = time.perf_counter()

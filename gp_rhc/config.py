@@ -20,6 +20,7 @@ horizon = 20
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import sys
@@ -38,13 +39,39 @@ BIG = 1e6  # the largest value a scale, rate or weight may take (1e308 overflows
 
 
 def setting(
-    default=dataclasses.MISSING, low=None, high=None, low_open=False, high_open=False, doc: str = ""
+    default=dataclasses.MISSING,
+    low=None,
+    high=None,
+    low_open=False,
+    high_open=False,
+    doc: str = "",
+    omit_default: bool = False,
 ):
     """A config field with its allowed range (checked on load by
     [`check_ranges`][gp_rhc.config.check_ranges])
-    and a one-line description."""
+    and a one-line description.
+
+    ``omit_default``: a field added after run folders were written; at its default it is
+    left out of [`to_dict`][gp_rhc.config.RunConfig.to_dict] (``config.json`` and the run's
+    hash), so that a folder written before the field existed keeps its identity.
+    """
     meta = {"low": low, "high": high, "low_open": low_open, "high_open": high_open, "doc": doc}
+    meta["omit_default"] = omit_default
     return field(default=default, metadata=meta)
+
+
+def config_dict(section) -> dict:
+    """A config dataclass as a JSON-ready dict, nested sections as dicts, without the
+    ``omit_default`` fields that are at their default."""
+    out = {}
+    for f in dataclasses.fields(section):
+        value = getattr(section, f.name)
+        if f.metadata.get("omit_default") and value == f.default:
+            continue
+        out[f.name] = (
+            config_dict(value) if dataclasses.is_dataclass(value) else copy.deepcopy(value)
+        )
+    return out
 
 
 def check_ranges(section, where: str = "") -> None:
@@ -151,6 +178,13 @@ class RunConfig:
     task: str = setting(doc="a registry name of gp_rhc.envs")
     algorithm: str = setting(doc="a registry name of gp_rhc.algorithms.VARIANTS")
     episodes: int = setting(low=1, high=10**6, doc="episodes T")
+    warmup_episodes: int = setting(
+        0,
+        0,
+        10**4,
+        doc="episodes of uniformly random a and abar before pi_1: data D_0, not in R_T or V_T",
+        omit_default=True,
+    )
     seed: int = setting(0, 0, 2**62, doc="seed of every random draw")
     lam: float = setting(50.0, 0.0, BIG, doc="penalty weight lam (ignored by rh_ucrl)")
     lam_kappa: float | None = setting(
@@ -199,8 +233,9 @@ class RunConfig:
         make_planner(task, self.planner, torch.Generator())
 
     def to_dict(self) -> dict:
-        """The config as a JSON-ready dict (what ``config.json`` holds)."""
-        return dataclasses.asdict(self)
+        """The config as a JSON-ready dict (what ``config.json`` holds and the run's hash
+        covers; [`config_dict`][gp_rhc.config.config_dict])."""
+        return config_dict(self)
 
 
 def choices(cfg: RunConfig) -> list[tuple[str, object, tuple]]:

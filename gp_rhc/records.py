@@ -220,6 +220,54 @@ def read_records(run_dir: Path, episodes: int, config_hash: str) -> list[Episode
     return out
 
 
-def model_data(records: list[EpisodeRecord]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every transition of the records, in order: inputs [n, d] and targets [n, p]."""
-    return torch.cat([r.inputs for r in records]), torch.cat([r.targets for r in records])
+def warmup_path(run_dir: Path) -> Path:
+    """Where a run's warm-up data D_0 lives (``warmup_episodes > 0``)."""
+    return Path(run_dir) / "played" / "warmup.json"
+
+
+def write_warmup(run_dir: Path, inputs: torch.Tensor, targets: torch.Tensor, config_hash: str):
+    """Write the warm-up's transitions (inputs [n, d], targets [n, p]) atomically."""
+    path = warmup_path(run_dir)
+    path.parent.mkdir(exist_ok=True)
+    data = {"config_hash": config_hash, "inputs": tensor_record(inputs)}
+    data["targets"] = tensor_record(targets)
+    atomic_write_text(path, json.dumps(data))
+    return path
+
+
+def read_warmup(run_dir: Path, n: int, config_hash: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """The warm-up's ``n`` transitions of a run: inputs [n, d] and targets [n, p] (empty
+    tensors of no columns when n = 0 and there is no file).
+
+    Raises:
+        FileNotFoundError: the run has a warm-up and its file is missing.
+        IntegrityError: the file is unreadable, of another run, or not of n transitions.
+    """
+    path = warmup_path(run_dir)
+    if n == 0 and not path.exists():
+        empty = torch.zeros(0, 0, dtype=torch.float64)
+        return empty, empty
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: the run's warm-up data; rerun the run")
+    try:
+        data = json.loads(path.read_text())
+        Z, Y = tensor_from_record(data["inputs"]), tensor_from_record(data["targets"])
+    except (OSError, ValueError, KeyError) as err:
+        raise IntegrityError(f"{path} is not a readable warm-up ({err}); rerun the run") from None
+    if data.get("config_hash") != config_hash:
+        raise IntegrityError(f"{path} belongs to another config than its run folder")
+    if Z.shape[0] != n or Y.shape[0] != n:
+        raise IntegrityError(f"{path} holds {Z.shape[0]} transitions, not the run's {n}")
+    return Z, Y
+
+
+def model_data(
+    records: list[EpisodeRecord], warmup: tuple[torch.Tensor, torch.Tensor] | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every transition of the model, in order: the warm-up's (if any), then the
+    records': inputs [n, d] and targets [n, p]."""
+    Z = [r.inputs for r in records]
+    Y = [r.targets for r in records]
+    if warmup is not None and warmup[0].numel():
+        Z, Y = [warmup[0], *Z], [warmup[1], *Y]
+    return torch.cat(Z), torch.cat(Y)

@@ -51,8 +51,8 @@ from gp_rhc.models.base import hyperparameters_of
 from gp_rhc.oracles import oracle_pi_star, score_candidates
 from gp_rhc.planners import make_planner
 from gp_rhc.policies import Population, adversary_policy, agent_policy
-from gp_rhc.records import EpisodeRecord, write_record
-from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, generator
+from gp_rhc.records import EpisodeRecord, write_record, write_warmup
+from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, WARMUP_STREAM, generator
 from gp_rhc.solvers import best_responses
 
 
@@ -102,10 +102,12 @@ def oracle_seed(cfg: RunConfig) -> int:
 
 def oracle_inputs(cfg: RunConfig, b: float) -> dict:
     """What pi*'s solve depends on: the config without what only the learner reads (the
-    algorithm, T, lam, the model, beta, the label), with the oracle's seed and b."""
+    algorithm, T, the warm-up, lam, the model, beta, the label), with the oracle's seed
+    and b."""
     inputs = cfg.to_dict()
-    for key in ("algorithm", "episodes", "lam", "lam_kappa", "label", "model", "beta"):
-        del inputs[key]
+    learner = ("algorithm", "episodes", "warmup_episodes", "lam", "lam_kappa", "label")
+    for key in (*learner, "model", "beta"):
+        inputs.pop(key, None)
     inputs.update(seed=oracle_seed(cfg), b=b)
     return inputs
 
@@ -307,6 +309,28 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
     )
 
 
+def warm_up(task, algo, cfg: RunConfig, out: Path, run_hash: str) -> int:
+    """Data D_0 before episode 1 (theory/README.md choice 54): ``cfg.warmup_episodes``
+    true episodes of uniformly random a and abar
+    ([`random_rollout`][gp_rhc.envs.base.Task.random_rollout]) from the stream
+    ``WARMUP_STREAM``, written to ``played/warmup.json`` and given to the algorithm,
+    which plans pi_1 and pibar_1 on them. Not episodes of Algorithm 1: no ledger row, no
+    regret or violation.
+
+    Returns:
+        The number of warm-up transitions (0 without a warm-up).
+    """
+    if not cfg.warmup_episodes:
+        return 0
+    gen = generator(cfg.seed, WARMUP_STREAM)
+    with torch.no_grad():
+        traj = task.random_rollout(cfg.warmup_episodes, gen)
+    Z = traj.inputs.reshape(-1, task.input_dim)
+    write_warmup(out, Z, traj.targets.reshape(-1, task.state_dim), run_hash)
+    algo.warm_up(traj, gen)
+    return Z.shape[0]
+
+
 def play_episode(task, algo, t: int, b: float, comparator, cfg: RunConfig, run_hash: str):
     """Episode t + 1 of Algorithm 1: play the pair (pi_t, pibar_t) on the true f, score it
     against the comparator ([`evaluate_episode`][gp_rhc.runner.evaluate_episode]), add
@@ -492,7 +516,10 @@ def run(
     run_hash = config_hash(cfg.to_dict())
     with FolderLock(out):
         start = open_folder(out, cfg, run_hash, resume, overwrite)
-        algo = start.algorithm or make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
+        algo = start.algorithm
+        if algo is None:
+            algo = make_algorithm(task, cfg, b, generator(cfg.seed, INIT_STREAM))
+            warm_up(task, algo, cfg, out, run_hash)
         columns = start.columns or [*COLUMNS, *algo.planner.diagnostic_columns]
         ledger = Ledger(out / "episodes.csv", start.lines, start.totals, columns)
         oracle = oracle_record(
@@ -539,6 +566,7 @@ def run(
             "task": cfg.task,
             "algorithm": cfg.algorithm,
             "lam": algo.lam,
+            "warmup_transitions": cfg.warmup_episodes * task.horizon,
             "regret_unknown": oracle is None or math.isnan(ledger.R_T),
         }
         atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))

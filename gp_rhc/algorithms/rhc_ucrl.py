@@ -86,14 +86,26 @@ class RHCUCRL:
         """beta_t of the model as it is (0 for a variant that plans on the mean)."""
         return self.schedule(self.model) if self.variant.hallucinate else 0.0
 
-    def observe(self, traj: Trajectory) -> None:
-        """Line 8: add the episode's transitions to the model (and, for a dual variant,
-        the dual step nu <- [nu + dual_lr (b - J_u)]_+ on the observed utility)."""
+    def add_transitions(self, traj: Trajectory) -> None:
+        """Add a trajectory's transitions to the model (a recalibrated schedule first
+        scores them held out, before the model holds them)."""
         Z = traj.inputs.reshape(-1, self.model.input_dim)
         Y = traj.targets.reshape(-1, self.task.state_dim)
         if isinstance(self.schedule, RecalibratedBeta):  # held out: not yet in the model
             self.schedule.fit(self.model, Z, Y)
         self.model.add_data(Z, Y)
+
+    def warm_up(self, traj: Trajectory, generator: torch.Generator) -> PlanResult:
+        """Data D_0 before episode 1 (theory/README.md choice 54): the warm-up's
+        transitions join the model as line 8's do (no dual step: nobody played a policy),
+        and lines 9 and 10 solved on them give pi_1 and pibar_1."""
+        self.add_transitions(traj)
+        return self.plan(generator)
+
+    def observe(self, traj: Trajectory) -> None:
+        """Line 8: add the episode's transitions to the model (and, for a dual variant,
+        the dual step nu <- [nu + dual_lr (b - J_u)]_+ on the observed utility)."""
+        self.add_transitions(traj)
         if self.variant.dual:
             J_u = float(traj.J_u.mean())
             self.nu = max(0.0, self.nu + self.dual_lr * (self.b - J_u))

@@ -246,6 +246,26 @@ class Task:
             torch.stack(utils, 1),
         )
 
+    def random_rollout(self, n: int, generator: torch.Generator | None = None) -> Trajectory:
+        """n true episodes under uniformly random actions: a_h and abar_h drawn i.i.d. per
+        step and episode on their boxes, from the task's initial states (a warm-up's data
+        D_0; theory/README.md choice 54). The initial states, actions and noise all come
+        from ``generator``."""
+
+        def uniform(low: torch.Tensor, high: torch.Tensor):
+            def act(s: torch.Tensor) -> torch.Tensor:
+                u = torch.rand(*s.shape[:-1], low.numel(), generator=generator, dtype=low.dtype)
+                return low + (high - low) * u
+
+            return act
+
+        return self.rollout(
+            uniform(self.action_low, self.action_high),
+            uniform(self.adversary_low, self.adversary_high),
+            n,
+            generator,
+        )
+
     # -- Lipschitz constants -----------------------------------------------------------
 
     lipschitz: dict[str, Lipschitz]
