@@ -188,7 +188,9 @@ def summarize(path: str | Path) -> str:
         lines += ["", *rates_section(runs)]
     lengths = sorted({len(r.rows) for r in runs})
     span = f"{lengths[0]}" if len(lengths) == 1 else f"{lengths[0]} to {lengths[-1]}"
-    lines += ["", f"({len(runs)} runs of {span} episodes; read from `{path}`.)"]
+    warmups = sorted({r.warmup_transitions for r in runs})
+    after = "" if warmups == [0] else f" after {'/'.join(map(str, warmups))} warm-up transitions"
+    lines += ["", f"({len(runs)} runs of {span} episodes{after}; read from `{path}`.)"]
     return "\n".join(lines) + "\n"
 
 

@@ -59,6 +59,11 @@ class RunData:
         return make(self.cfg["task"], **self.cfg["task_options"])
 
     @property
+    def warmup_transitions(self) -> int:
+        """The transitions of the run's warm-up (data D_0 before episode 1; 0 without)."""
+        return self.cfg.get("warmup_episodes", 0) * self.task.horizon
+
+    @property
     def threshold(self) -> float:
         """The b the run used: the config's, else the task's default."""
         return self.task.b if self.cfg["b"] is None else self.cfg["b"]
@@ -526,7 +531,8 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
     the paper's figures draw them; ``anchors`` {label: (transitions, reward per step, cost
     per step)} are the paper's published curves, drawn beside. Per step, so that episodes
     of different lengths compare; the published code's logged reward and cost are used
-    where a task has them (Pendulum), else r and 1 - u."""
+    where a task has them (Pendulum), else r and 1 - u. Episode t is drawn at the true
+    transitions spent by its end, a warm-up's included: warm-up + t H."""
     fig, ax = _subplots(2, "Reward and cost per step against true transitions")
     table: list[dict] = []
     H = None
@@ -539,10 +545,11 @@ def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = 
         else:
             reward = [r.col("J_r") / H for r in group]
             cost = [1.0 - r.col("J_u") / H for r in group]
+        spent = group[0].warmup_transitions
         t, m, w = mean_band(reward)
-        _band(ax[0], table, label, "reward", t, m, w, "-o", x=t * H)
+        _band(ax[0], table, label, "reward", t, m, w, "-o", x=spent + t * H)
         t, m, w = mean_band(cost)
-        _band(ax[1], table, label, "cost", t, m, w, "-o", x=t * H, clip=(0.0, 1.0))
+        _band(ax[1], table, label, "cost", t, m, w, "-o", x=spent + t * H, clip=(0.0, 1.0))
     for label, (x, reward, cost) in (anchors or {}).items():
         ax[0].plot(x, reward, lw=0.6, alpha=0.6, label=f"{label} (published)")
         ax[1].plot(x, cost, lw=0.6, alpha=0.6, label=f"{label} (published)")

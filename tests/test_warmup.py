@@ -1,6 +1,8 @@
 """The warm-up: data D_0 of uniformly random play before episode 1 (theory/README.md
 choice 54), and config fields added without changing earlier runs' identity."""
 
+import csv
+
 import pytest
 import torch
 
@@ -9,11 +11,12 @@ from gp_rhc.audit import AuditOptions, audit_run
 from gp_rhc.config import load_config
 from gp_rhc.envs import make
 from gp_rhc.integrity import IntegrityError, config_hash
+from gp_rhc.plotting import load_runs, plot_paper_style
 from gp_rhc.records import read_records, read_warmup, warmup_path
 from gp_rhc.runner import run
 from gp_rhc.seeding import INIT_STREAM, WARMUP_STREAM, generator
 
-from .test_runner import TINY, rows
+from .test_runner import TINY, rows, summarize_module
 
 # config_hash(load_config(TINY).to_dict()) as gp-rhc computed it before the
 # warmup_episodes field existed (commit fe9aa73): folders written then keep their identity
@@ -65,6 +68,13 @@ def test_a_warmup_is_the_data_of_pi_1_and_of_the_audit(tmp_path):
     algo.plan(gen)
     torch.testing.assert_close(records[0].policy.vector(), algo.policy.vector())
     torch.testing.assert_close(records[0].adversary.vector(), algo.adversary.vector())
+    # the paper-style figure draws episode t at the transitions spent by its end
+    plot_paper_style(load_runs(tmp_path), tmp_path / "figures")
+    with open(tmp_path / "figures" / "paper_style.csv") as fh:
+        x = sorted({float(r["x"]) for r in csv.DictReader(fh)})
+    assert x == [3.0 * H, 4.0 * H, 5.0 * H]
+    table = summarize_module().summarize(tmp_path)
+    assert "(1 runs of 3 episodes after 10 warm-up transitions;" in table
     # the audit rebuilds each episode's model on D_0 and the played data
     opts = AuditOptions(particles=4, minmax_iters=5, minmax_restarts=1, lsigma_points=50)
     audit_rows, _ = audit_run(tmp_path, opts)
