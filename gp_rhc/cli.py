@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import torch
+
 from gp_rhc.envs import TASKS, make
 
 
@@ -186,6 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
             name, help=text, description=text[0].upper() + text[1:] + ".", formatter_class=fmt
         )
         p.set_defaults(func=func)
+        p.add_argument(
+            "--threads",
+            type=int,
+            default=1,
+            help="torch's threads in this process (more threads than free cores slow a run "
+            "down many times over: 12x measured with two 2-thread runs on 2 cores)",
+        )
         return p
 
     p = command("envs", "list the tasks, their dimensions and Lipschitz constants", cmd_envs)
@@ -250,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     """The ``gp-rhc`` command line: parse ``argv`` (sys.argv by default), run the command,
     return its exit status."""
     args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print(f"gp-rhc {args.command}: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
     try:
         return args.func(args)
     except (OSError, ValueError, TypeError) as err:  # bad input: say it, no traceback

@@ -69,3 +69,19 @@ def test_every_command_and_option_has_help_with_defaults(capsys):
         text = p.format_help()
         if name == "demo":
             assert "(default: 32)" in text
+
+
+def test_every_command_runs_on_the_threads_it_is_given(capsys):
+    """One torch thread by default (as the sweep's workers): two runs of two threads on two
+    cores plan 12x slower than of one each (measured); --threads gives more."""
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert main(["envs"]) == 0 and torch.get_num_threads() == 1
+        assert main(["envs", "--threads", "3"]) == 0 and torch.get_num_threads() == 3
+        assert main(["envs", "--threads", "0"]) == 2
+        assert "--threads must be >= 1, got 0" in capsys.readouterr().err
+    finally:
+        torch.set_num_threads(before)
