@@ -229,15 +229,20 @@ def write_warmup(run_dir: Path, inputs: torch.Tensor, targets: torch.Tensor, con
     """Write the warm-up's transitions (inputs [n, d], targets [n, p]) atomically."""
     path = warmup_path(run_dir)
     path.parent.mkdir(exist_ok=True)
-    data = {"config_hash": config_hash, "inputs": tensor_record(inputs)}
-    data["targets"] = tensor_record(targets)
+    data = {
+        "config_hash": config_hash,
+        "inputs": tensor_record(inputs),
+        "targets": tensor_record(targets),
+    }
     atomic_write_text(path, json.dumps(data))
     return path
 
 
-def read_warmup(run_dir: Path, n: int, config_hash: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """The warm-up's ``n`` transitions of a run: inputs [n, d] and targets [n, p] (empty
-    tensors of no columns when n = 0 and there is no file).
+def read_warmup(
+    run_dir: Path, n: int, config_hash: str
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The warm-up's ``n`` transitions of a run: inputs [n, d] and targets [n, p] (None
+    when n = 0 and there is no file).
 
     Raises:
         FileNotFoundError: the run has a warm-up and its file is missing.
@@ -245,8 +250,7 @@ def read_warmup(run_dir: Path, n: int, config_hash: str) -> tuple[torch.Tensor, 
     """
     path = warmup_path(run_dir)
     if n == 0 and not path.exists():
-        empty = torch.zeros(0, 0, dtype=torch.float64)
-        return empty, empty
+        return None
     if not path.exists():
         raise FileNotFoundError(f"{path} is missing: the run's warm-up data; rerun the run")
     try:
@@ -268,6 +272,6 @@ def model_data(
     records': inputs [n, d] and targets [n, p]."""
     Z = [r.inputs for r in records]
     Y = [r.targets for r in records]
-    if warmup is not None and warmup[0].numel():
+    if warmup is not None:
         Z, Y = [warmup[0], *Z], [warmup[1], *Y]
     return torch.cat(Z), torch.cat(Y)

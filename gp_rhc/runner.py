@@ -309,26 +309,22 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
     )
 
 
-def warm_up(task, algo, cfg: RunConfig, out: Path, run_hash: str) -> int:
+def warm_up(task, algo, cfg: RunConfig, out: Path, run_hash: str) -> None:
     """Data D_0 before episode 1 (theory/README.md choice 54): ``cfg.warmup_episodes``
     true episodes of uniformly random a and abar
     ([`random_rollout`][gp_rhc.envs.base.Task.random_rollout]) from the stream
     ``WARMUP_STREAM``, written to ``played/warmup.json`` and given to the algorithm,
     which plans pi_1 and pibar_1 on them. Not episodes of Algorithm 1: no ledger row, no
-    regret or violation.
-
-    Returns:
-        The number of warm-up transitions (0 without a warm-up).
+    regret or violation. Nothing without a warm-up.
     """
     if not cfg.warmup_episodes:
-        return 0
+        return
     gen = generator(cfg.seed, WARMUP_STREAM)
     with torch.no_grad():
         traj = task.random_rollout(cfg.warmup_episodes, gen)
     Z = traj.inputs.reshape(-1, task.input_dim)
     write_warmup(out, Z, traj.targets.reshape(-1, task.state_dim), run_hash)
     algo.warm_up(traj, gen)
-    return Z.shape[0]
 
 
 def play_episode(task, algo, t: int, b: float, comparator, cfg: RunConfig, run_hash: str):
