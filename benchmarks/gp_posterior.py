@@ -11,7 +11,8 @@ Task: posterior mean + std + their gradient w.r.t. z for 256 query points, input
 Warm timings (caches built by one call first) are the median of repeats; the one-off
 cost of each cache is reported beside them. Then one episode (H = 50) added to n = 2000
 incrementally vs a refit, and the peak memory of the exact path at n = 4000 (measured in
-a child process). Run: ``python benchmarks/gp_posterior.py`` (about two minutes).
+a child process), and at n = 2000 one kernel for all outputs against the per-output path.
+Run: ``python benchmarks/gp_posterior.py`` (about four minutes).
 """
 
 from __future__ import annotations
@@ -135,6 +136,28 @@ def incremental_vs_refit(n: int = 2000, H: int = 50, repeats: int = 7) -> dict:
     }
 
 
+def shared_vs_per_output(n: int = 2000, repeats: int = 7) -> dict:
+    """One kernel for every output (rows and solves computed once) against the per-output
+    path it replaces, on the same data: the per-output model's lengthscale differs by a
+    relative 1e-12 in the last output (the same numbers to rounding, but not shared)."""
+    Z, Y, zq = make_data(n)
+    shared = model_for(Z, Y)
+    ls = torch.full((P, D), 0.8, dtype=torch.float64)
+    ls[-1] *= 1 + 1e-12
+    per_output = ExactGPModel(D, P, lengthscale=ls, outputscale=1.0, noise=0.05**2)
+    per_output.set_data(Z, Y)
+    assert shared._data.shared and not per_output._data.cross.shared
+    t_shared, (sd_s, g_s) = timed(ours(shared, zq), repeats)
+    t_own, (sd_o, g_o) = timed(ours(per_output, zq), repeats)
+    return {
+        "n": n,
+        "shared_s": t_shared,
+        "per_output_s": t_own,
+        "std_diff": float((sd_s - sd_o).abs().max()),
+        "grad_diff": float((g_s - g_o).abs().max()),
+    }
+
+
 def peak_memory_child(n: int) -> None:
     """Child process: peak RSS growth of the exact path at n points."""
     Z, Y, zq = make_data(n)
@@ -190,9 +213,16 @@ def main() -> None:
         f"peak RSS of the exact path at n = {mem['n']}: {mem['peak_rss_mib']:.0f} MiB "
         f"({mem['growth_mib']:.0f} MiB above the process after imports and data)"
     )
+    sh = shared_vs_per_output()
+    print(
+        f"one kernel for all {P} outputs at n = {sh['n']}: {sh['shared_s']:.4f} s, per-output "
+        f"path {sh['per_output_s']:.4f} s (max differences: std {sh['std_diff']:.1e}, "
+        f"gradient {sh['grad_diff']:.1e})"
+    )
     r1000 = next(r for r in rows if r["n"] == 1000)
     print(f"\nspeedup_vs_gpytorch_default_n1000={r1000['default_s'] / r1000['ours_s']:.2f}")
     print(f"incremental_vs_refit_n2000={inc['refit_s'] / inc['incremental_s']:.2f}")
+    print(f"shared_kernel_vs_per_output_n2000={sh['per_output_s'] / sh['shared_s']:.2f}")
 
 
 if __name__ == "__main__":

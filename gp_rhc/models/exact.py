@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import gpytorch
 import torch
@@ -24,6 +25,44 @@ from gp_rhc.validation import require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
 HYPER_MODES = ("fixed", "fitted")
+
+
+class Conditioning(NamedTuple):
+    """The inputs X a posterior conditions on, ready for queries: the cross-kernel to X,
+    the Cholesky factor L of K_XX + lam I [p, n, n], and whether L is the same matrix for
+    every output (``shared``: a shared kernel and equal noise; then the quadratic form
+    k(z, X) (K_XX + lam I)^{-1} k(X, z) is computed once for all p outputs)."""
+
+    cross: CrossKernel
+    L: torch.Tensor
+    shared: bool
+
+    @classmethod
+    def of(cls, kernel, X: torch.Tensor, L: torch.Tensor) -> Conditioning:
+        """The conditioning on X with factor L (``shared`` checked bit for bit)."""
+        cross = CrossKernel(kernel, X)
+        low = L.tril()  # the factor proper (a reused buffer may hold stale upper entries)
+        shared = cross.shared and bool((low == low[:1]).all())
+        return cls(cross, L, shared)
+
+
+def rows_times(k: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """k(z, X) w per output [M, p], for kernel rows k [q, M, n] (q = 1: one block for all
+    outputs, one matrix product) and weights w [p, n, 1]."""
+    if k.shape[0] == 1 and w.shape[0] > 1:
+        return k[0] @ w[..., 0].T
+    return (k @ w).squeeze(-1).T
+
+
+def rows_quadform(k: torch.Tensor, cond: Conditioning) -> torch.Tensor:
+    """k(z, X) (K_XX + lam I)^{-1} k(X, z) per output [p, M] for kernel rows k [q, M, n],
+    one triangular solve for all outputs when both the rows and the factor are shared."""
+    p = cond.L.shape[0]
+    if k.shape[0] == p:
+        return QuadForm.apply(k, cond.L)
+    if cond.shared:
+        return QuadForm.apply(k, cond.L[:1]).expand(p, k.shape[1])
+    return QuadForm.apply(k.expand(p, *k.shape[1:]), cond.L)
 
 
 def check_data(Z: torch.Tensor, Y: torch.Tensor, input_dim: int, output_dim: int):
@@ -114,6 +153,7 @@ class ExactGPModel:
         state["_spare"] = state["_L_base"] = None
         if self.L is not None:
             state["L"] = self.L.clone()
+            state["_data"] = self._data._replace(L=state["L"])  # one copy, pickled once
         return state
 
     @classmethod
@@ -217,7 +257,7 @@ class ExactGPModel:
     def _finish_solve(self) -> None:
         """alpha = L^{-T} c (with c = L^{-1} (y - m)) and the cross-kernel cache for the data."""
         self.alpha = torch.linalg.solve_triangular(self.L.transpose(-1, -2), self._c, upper=True)
-        self._cross = CrossKernel(self.kernel, self.Z)
+        self._data = Conditioning.of(self.kernel, self.Z, self.L)
 
     # -- posterior ---------------------------------------------------------------------
 
@@ -232,16 +272,15 @@ class ExactGPModel:
     def predict_with(
         self,
         z: torch.Tensor,
-        variance_of: tuple[CrossKernel, torch.Tensor] | None = None,
+        variance_of: Conditioning | None = None,
         mean_of: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``predict``, with the variance (and optionally the mean) from other inputs.
 
         Args:
             z: query points [..., d].
-            variance_of: None (the exact posterior), or (the cross-kernel to some inputs
-                X_S, the Cholesky factor of K_SS + lam I): the variance is
-                k(z, z) - k(z, X_S) (K_SS + lam I)^{-1} k(X_S, z)
+            variance_of: None (the exact posterior), or the conditioning on some inputs
+                X_S: the variance is k(z, z) - k(z, X_S) (K_SS + lam I)^{-1} k(X_S, z)
                 ([`SubsetPosterior`][gp_rhc.models.planning.SubsetPosterior]).
             mean_of: None (the mean is mu_{t-1} over all the data), or weights w [p, |S|, 1]
                 on the inputs of ``variance_of``: the mean is m(z) + k(z, X_S) w (one kernel
@@ -256,16 +295,15 @@ class ExactGPModel:
         if self.L is None:
             var = prior_var
         else:
-            if variance_of is None:
-                k_star = k_var = self._cross(zf)  # [p, M, n]
-                L, weights = self.L, self.alpha
+            cond = self._data if variance_of is None else variance_of
+            k_var = cond.cross.rows(zf)  # [q, M, |X|], q = 1 for a shared kernel
+            if mean_of is not None:
+                k_star, weights = k_var, mean_of
             else:
-                k_var, L = variance_of[0](zf), variance_of[1]  # [p, M, |S|]
-                k_star, weights = (
-                    (self._cross(zf), self.alpha) if mean_of is None else (k_var, mean_of)
-                )
-            mean = mean + (k_star @ weights).squeeze(-1).T
-            var = prior_var - QuadForm.apply(k_var, L)
+                k_star = k_var if variance_of is None else self._data.cross.rows(zf)
+                weights = self.alpha
+            mean = mean + rows_times(k_star, weights)
+            var = prior_var - rows_quadform(k_var, cond)
         std = var.clamp_min(1e-300).sqrt().T
         return mean.reshape(*batch, self.output_dim), std.reshape(*batch, self.output_dim)
 

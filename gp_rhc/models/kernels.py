@@ -133,7 +133,10 @@ class CrossKernel:
     For the RBF kernel the scaled inputs X / l and their squared norms are cached and the
     values computed in one fused expression (the same numbers as gpytorch's RBFKernel,
     without its per-call overhead); other kernels go through gpytorch. The cache reads
-    the kernel's hyperparameters once: build a new one after changing them.
+    the kernel's hyperparameters once: build a new one after changing them. When every
+    output has the same RBF lengthscales and outputscale (``shared``; fixed
+    hyperparameters given as numbers, say), ``rows`` computes the block once, [1, M, n],
+    instead of p identical copies.
     """
 
     def __init__(self, kernel: gpytorch.kernels.ScaleKernel, X: torch.Tensor) -> None:
@@ -142,22 +145,36 @@ class CrossKernel:
         self.embed = base.embed if isinstance(base, AngleEmbedding) else None
         rbf = base.base if self.embed else base
         self.fused = isinstance(rbf, gpytorch.kernels.RBFKernel)
+        self.outputs = kernel.outputscale.numel()
+        self.shared = False
         if self.fused:
             X = self.embed(X) if self.embed else X
-            self.lengthscale = rbf.lengthscale.detach()  # [p, 1, d]
-            self.X_scaled_T = (X / self.lengthscale).mT.contiguous()  # [p, d, n]
+            lengthscale = rbf.lengthscale.detach()  # [p, 1, d]
+            log_s = kernel.outputscale.detach().log()[:, None, None]  # [p, 1, 1]
+            same = (lengthscale == lengthscale[:1]).all() and (log_s == log_s[:1]).all()
+            self.shared = bool(same)
+            if self.shared:  # one kernel for every output: its rows are computed once
+                lengthscale, log_s = lengthscale[:1], log_s[:1]
+            self.lengthscale = lengthscale
+            self.X_scaled_T = (X / lengthscale).mT.contiguous()  # [q, d, n]
             # log k = log s - |z|^2 / 2 - |x|^2 / 2 + z.x, all scaled by the lengthscale
-            log_s = kernel.outputscale.detach().log()[:, None, None]
-            self.offset = log_s - 0.5 * self.X_scaled_T.pow(2).sum(-2, keepdim=True)  # [p, 1, n]
+            self.offset = log_s - 0.5 * self.X_scaled_T.pow(2).sum(-2, keepdim=True)  # [q, 1, n]
 
-    def __call__(self, z: torch.Tensor) -> torch.Tensor:
+    def rows(self, z: torch.Tensor) -> torch.Tensor:
+        """k(z, X) [q, M, n]: q = 1 when every output has the same kernel (``shared``: the
+        one row block stands for all p), else q = p."""
         if not self.fused:
             return evaluate(self.kernel, z, self.X)
-        zs = (self.embed(z) if self.embed else z) / self.lengthscale  # [p, M, d]
+        zs = (self.embed(z) if self.embed else z) / self.lengthscale  # [q, M, d]
         log_k = torch.baddbmm(
             self.offset - 0.5 * zs.pow(2).sum(-1, keepdim=True), zs, self.X_scaled_T
         )
         return torch.exp(log_k)
+
+    def __call__(self, z: torch.Tensor) -> torch.Tensor:
+        """k(z, X) [p, M, n] (with ``shared``, a view of the one block repeated p times)."""
+        k = self.rows(z)
+        return k.expand(self.outputs, *k.shape[1:])
 
 
 def cross_times(

@@ -34,8 +34,8 @@ from __future__ import annotations
 import torch
 
 from gp_rhc.models.cholesky import robust_cholesky
-from gp_rhc.models.exact import ExactGPModel
-from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate
+from gp_rhc.models.exact import Conditioning, ExactGPModel
+from gp_rhc.models.kernels import cross_times, evaluate
 from gp_rhc.validation import require_float, require_int
 
 
@@ -158,14 +158,14 @@ class SubsetPosterior:
         self.tol = require_float("planner.options.subset_tol", tol, low=0.0)
         self.input_dim, self.output_dim = model.input_dim, model.output_dim
         self.subset, self.variance_left = greedy_subset(model, self.size, self.tol)
-        self._variance_of = None  # (cross-kernel to X_S, chol(K_SS + lam I)); none without data
+        self._variance_of = None  # the conditioning on X_S; none without data
         if model.n:
             X_S = model.Z[self.subset]
             with torch.no_grad():
                 K = evaluate(model.kernel, X_S, X_S)
                 K.diagonal(dim1=-2, dim2=-1).add_(model.noise[:, None])
                 L_S = robust_cholesky(K, model.jitter, len(self.subset))
-            self._variance_of = (CrossKernel(model.kernel, X_S), L_S)
+            self._variance_of = Conditioning.of(model.kernel, X_S, L_S)
         beta = require_float("beta", beta, low=0.0)
         self._weights, self.mean_bound, self._scale = None, 0.0, None
         if mean and model.n:

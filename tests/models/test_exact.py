@@ -44,6 +44,30 @@ def test_matches_gpytorch_exact_prediction(kernel):
     assert torch.allclose(sd, post.variance.clamp_min(0).sqrt().T, atol=1e-8)
 
 
+@pytest.mark.parametrize(
+    "noise, factor_shared", [(1e-2, True), ([1e-3, 1e-2, 1e-1], False)], ids=["same", "own"]
+)
+def test_one_kernel_for_every_output_matches_gpytorch(noise, factor_shared):
+    # one lengthscale and outputscale for all outputs: the kernel rows are computed once
+    # for all p outputs, and with one noise the triangular solves too; the posterior and
+    # its gradient must still be gpytorch's, output by output
+    Z, Y = data(120)
+    model = ExactGPModel(D, P, lengthscale=0.7, outputscale=0.5, noise=noise, mean=mean_fn)
+    model.set_data(Z, Y)
+    assert model._data.cross.shared and model._data.shared is factor_shared
+    zq = (torch.rand(9, D, dtype=torch.float64) * 2 - 1).requires_grad_(True)
+    mu, sd = model.predict(zq)
+    assert model._data.cross.rows(zq).shape[0] == 1
+    gp, _ = model.to_gpytorch()
+    with exact_settings(model.n):
+        post = gp(zq.expand(P, 9, D))
+        g_ref = torch.autograd.grad((post.mean.T + post.variance.sqrt().T).sum(), zq)[0]
+    assert torch.allclose(mu, post.mean.T.detach() + mean_fn(zq), atol=1e-10)
+    assert torch.allclose(sd, post.variance.detach().clamp_min(0).sqrt().T, atol=1e-8)
+    g_ours = torch.autograd.grad((mu - mean_fn(zq) + sd).sum(), zq)[0]
+    assert torch.allclose(g_ours, g_ref, atol=1e-8)
+
+
 def test_gradients_of_mean_and_std_are_exact():
     Z, Y = data(80)
     model = ExactGPModel(D, P, lengthscale=0.6, noise=1e-2)
