@@ -136,8 +136,9 @@ def test_evolution_planner_climbs_line9_by_the_exact_dp_score():
 
 def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_path):
     """End to end through the config: the ledger gets the planner's columns (ES rounds,
-    line 9's value and time, the subset posterior's size and the variance it leaves),
-    and the oracle scored the evolution candidates among its own."""
+    ``first_rounds`` in the first plan only, line 9's value and time, the subset
+    posterior's size and the variance it leaves), and the oracle scored the evolution
+    candidates among its own."""
     from pathlib import Path
 
     from gp_rhc.config import load_config
@@ -145,11 +146,12 @@ def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_pat
     from gp_rhc.runner import run
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
-    options = {"rounds": 3, "pairs": 2, "inner_iters": 1, "subset_size": 5, "subset_mean": True}
-    cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=2)
+    options = {"rounds": 3, "first_rounds": 5, "pairs": 2, "inner_iters": 1}
+    options |= {"subset_size": 5, "subset_mean": True}
+    cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=3)
     summary = run(cfg, tmp_path / "run")
     rows = Ledger.read(tmp_path / "run" / "episodes.csv")
-    assert [r["line9_rounds"] for r in rows] == ["3", "3"]
+    assert [r["line9_rounds"] for r in rows] == ["5", "3", "3"]  # the first plan's budget
     assert all(float(r["planning_subset"]) <= 5 for r in rows)
     assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
     assert all(float(r["planning_mean_bound"]) > 0.0 for r in rows[1:])  # 5 of > 5 points

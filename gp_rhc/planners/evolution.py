@@ -48,6 +48,9 @@ class EvolutionPlanner(GradientPlayPlanner):
             [`GradientPlayPlanner`][gp_rhc.planners.gradient.GradientPlayPlanner]
             (``config.lr`` is the inner players' step, ``config.iters`` line 10's).
         rounds: ES rounds of line 9 per episode.
+        first_rounds: ES rounds of line 9 in this planner's first plan (0: ``rounds``):
+            the agent starts there from its initial parameters (with a warm-up, on the
+            random-play data D_0), and every later plan warm-starts from the one before.
         pairs: antithetic pairs per ES step.
         sigma: the ES perturbation scale (in parameter units).
         es_lr: the ES Adam step size.
@@ -63,6 +66,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         config,
         generator: torch.Generator,
         rounds: int = 30,
+        first_rounds: int = 0,
         pairs: int = 8,
         sigma: float = 0.1,
         es_lr: float = 0.05,
@@ -78,6 +82,7 @@ class EvolutionPlanner(GradientPlayPlanner):
             )
         super().__init__(task, config, generator)
         self.rounds = require_int("planner.options.rounds", rounds)
+        self.first_rounds = require_int("planner.options.first_rounds", first_rounds, minimum=0)
         self.pairs = require_int("planner.options.pairs", pairs)
         self.sigma = require_float("planner.options.sigma", sigma, low=0.0, low_open=True)
         self.es_lr = require_float("planner.options.es_lr", es_lr, low=0.0, low_open=True)
@@ -110,14 +115,16 @@ class EvolutionPlanner(GradientPlayPlanner):
         )
 
     def line9(self, program, hm: HallucinatedModel, policy, opponent, budget: dict) -> dict:
-        """``rounds`` of (one ES step of the agent, ``inner_iters`` gradient steps of the
-        adversary and the etas with the agent held), in place."""
+        """``rounds`` (``first_rounds`` in the first plan) of (one ES step of the agent,
+        ``inner_iters`` gradient steps of the adversary and the etas with the agent
+        held), in place."""
         t0 = time.perf_counter()
+        rounds = self.first_rounds if self.plans == 0 and self.first_rounds else self.rounds
         etas = self.etas["line9"]
         eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
-        for _ in range(self.rounds):
+        for _ in range(rounds):
             es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
             policy.set_vector(es.theta)
             if self.inner_iters:
