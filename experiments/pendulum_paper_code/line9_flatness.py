@@ -1,0 +1,69 @@
+"""Is line 9's optimistic objective flat in the agent? A probe of a finished run.
+
+From a run's ``checkpoint.pt`` (the model on all its data, the planner's etas, the final
+agent pi and adversary pibar), line 9's objective L^(o)(pi', pibar, eta_r, eta_u) of
+eqn:opt_def is evaluated for several agents pi' on one draw of 8 common-noise particles:
+the run's planned agent, the zero agent (no torque: the RBF policy's parameters at 0) and
+six random agents (parameters N(0, 0.3^2)), on the posterior the planner plans on (the
+subset posterior of the evolution config), with the run's beta and with beta = 0 (the
+mean model). If the planned, zero and random agents score alike with the run's beta, the
+hallucinated control does the work and line 9 cannot tell agents apart.
+
+Run: ``python experiments/pendulum_paper_code/line9_flatness.py RESULTS_FOLDER``
+(a few seconds at n = 2,000 on one core).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import torch
+
+from gp_rhc.evolution import hallucinated_objective
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel
+from gp_rhc.planners import PlanningProblem
+from gp_rhc.solvers import line9
+
+
+def main(folder: str) -> None:
+    torch.set_num_threads(1)
+    algo = torch.load(f"{folder}/checkpoint.pt", weights_only=False)["algorithm"]
+    planner, v = algo.planner, algo.variant
+    g = torch.Generator().manual_seed(5)
+    problem = PlanningProblem(algo.task, algo.model, algo.beta, algo.weight, algo.b, v, g)
+    posterior = planner.posterior(problem)
+    noise = CommonNoise.draw(algo.task, 8, g)
+    etas = planner.etas["line9"]
+    program = line9(
+        algo.weight,
+        algo.b,
+        v.objective,
+        planner.config.eta_mode,
+        v.line9_eta_sense,
+        v.line9_adversary,
+    )
+    theta = algo.policy.vector()
+    draws = torch.Generator().manual_seed(3)
+    agents = torch.stack(
+        [theta, torch.zeros_like(theta)]
+        + [0.3 * torch.randn(theta.shape, generator=draws, dtype=theta.dtype) for _ in range(6)]
+    )
+    print(f"{folder}: n = {algo.model.n}, beta = {algo.beta}, lam = {algo.weight}")
+    for beta in (algo.beta, 0.0):
+        hm = HallucinatedModel(algo.task, posterior, beta, noise, mean_only=beta == 0.0)
+        objective = hallucinated_objective(
+            hm, algo.policy, algo.adversary, etas["eta_r"], etas["eta_u"], program
+        )
+        with torch.no_grad():
+            values = objective(agents)
+        others = ", ".join(f"{float(x):.1f}" for x in values[2:])
+        print(
+            f"beta = {beta:g}: planned agent {float(values[0]):.1f}, zero agent "
+            f"{float(values[1]):.1f}, random agents {others}"
+        )
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python experiments/pendulum_paper_code/line9_flatness.py FOLDER")
+    main(sys.argv[1])
