@@ -22,26 +22,20 @@ import torch
 from gp_rhc.evolution import hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners import PlanningProblem
-from gp_rhc.solvers import line9
 
 
 def main(folder: str) -> None:
     torch.set_num_threads(1)
     algo = torch.load(f"{folder}/checkpoint.pt", weights_only=False)["algorithm"]
-    planner, v = algo.planner, algo.variant
+    planner = algo.planner
     g = torch.Generator().manual_seed(5)
-    problem = PlanningProblem(algo.task, algo.model, algo.beta, algo.weight, algo.b, v, g)
+    problem = PlanningProblem(
+        algo.task, algo.model, algo.beta, algo.weight, algo.b, algo.variant, g
+    )
     posterior = planner.posterior(problem)
     noise = CommonNoise.draw(algo.task, 8, g)
     etas = planner.etas["line9"]
-    program = line9(
-        algo.weight,
-        algo.b,
-        v.objective,
-        planner.config.eta_mode,
-        v.line9_eta_sense,
-        v.line9_adversary,
-    )
+    program, opponent = planner.line9_program(problem, algo.adversary)
     theta = algo.policy.vector()
     draws = torch.Generator().manual_seed(3)
     agents = torch.stack(
@@ -52,7 +46,7 @@ def main(folder: str) -> None:
     for beta in (algo.beta, 0.0):
         hm = HallucinatedModel(algo.task, posterior, beta, noise, mean_only=beta == 0.0)
         objective = hallucinated_objective(
-            hm, algo.policy, algo.adversary, etas["eta_r"], etas["eta_u"], program
+            hm, algo.policy, opponent, etas["eta_r"], etas["eta_u"], program
         )
         with torch.no_grad():
             values = objective(agents)

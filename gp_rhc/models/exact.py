@@ -41,9 +41,10 @@ class Conditioning(NamedTuple):
     def of(cls, kernel, X: torch.Tensor, L: torch.Tensor) -> Conditioning:
         """The conditioning on X with factor L (``shared`` checked bit for bit)."""
         cross = CrossKernel(kernel, X)
+        if not cross.shared:  # a factor per kernel: nothing to compare
+            return cls(cross, L, False)
         low = L.tril()  # the factor proper (a reused buffer may hold stale upper entries)
-        shared = cross.shared and bool((low == low[:1]).all())
-        return cls(cross, L, shared)
+        return cls(cross, L, bool((low == low[:1]).all()))
 
 
 def rows_times(k: torch.Tensor, w: torch.Tensor) -> torch.Tensor:

@@ -76,11 +76,9 @@ class GradientPlayPlanner:
             mean_only=not v.hallucinate,
         )
         budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
-        w, b = problem.weight, problem.b
-        program9 = line9(w, b, v.objective, c.eta_mode, v.line9_eta_sense, v.line9_adversary)
-        opponent = adversary if v.line9_adversary else self.no_adversary
+        program9, opponent = self.line9_program(problem, adversary)
         diagnostics = self.line9(program9, hm, policy, opponent, budget)
-        program10 = line10(w, b, v.objective, c.eta_mode)
+        program10 = line10(problem.weight, problem.b, v.objective, c.eta_mode)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
         diagnostics.update(line10_iters=r10.iterations, line10_L=r10.objective)
         if hm.model is not problem.model:
@@ -91,6 +89,20 @@ class GradientPlayPlanner:
             if self.plans % self.exact_every == 0:
                 diagnostics["line9_solve_error"] = self.solve_error(problem, policy)
         return PlanResult(policy, adversary, self.etas, diagnostics)
+
+    def line9_program(self, problem: PlanningProblem, adversary: BoxPolicy):
+        """Line 9's program for the problem's variant, and the adversary it is played
+        against (``adversary``, or the box's centre for a variant without one in line 9)."""
+        v = problem.variant
+        program = line9(
+            problem.weight,
+            problem.b,
+            v.objective,
+            self.config.eta_mode,
+            v.line9_eta_sense,
+            v.line9_adversary,
+        )
+        return program, adversary if v.line9_adversary else self.no_adversary
 
     def posterior(self, problem: PlanningProblem):
         """The posterior the planning rollouts query: the problem's model itself (a
