@@ -134,9 +134,38 @@ def test_evolution_planner_climbs_line9_by_the_exact_dp_score():
     assert scores["evolution"] >= 2.0 and scores["evolution"] >= scores["gradient"]
 
 
+def test_keep_best_does_not_leave_a_better_warm_start_by_the_exact_dp_score():
+    """Planted case: the warm start is line 9's exact max-min agent over the affine class
+    (the DP's 2.61 on the tiny RKHS world); a reckless ES (sigma 5, Adam step 3) walks
+    its last centre to an agent the DP scores at 2.11. With ``keep_best`` the plan keeps
+    the warm start (candidate 0), so its DP score stays at the maximum."""
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import FINE, world
+
+    task, cfg, model = world()
+    exact = make_planner(task, cfg.planner.__class__(kind="exact", options=FINE), None)
+    tables = exact.fine.posterior(model)
+    problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), torch.Generator())
+    best = exact.solve(exact.fine, problem, tables)
+    scores, kept = {}, None
+    for keep_best in (False, True):
+        options = {"rounds": 10, "pairs": 1, "sigma": 5.0, "es_lr": 3.0, "keep_best": keep_best}
+        config = cfg.planner.__class__(kind="evolution", particles=4, iters=40, options=options)
+        planner = make_planner(task, config, torch.Generator().manual_seed(5))
+        agent = agent_policy(task)
+        agent.set_vector(best["agent"].clone())
+        result = planner.plan(problem, agent, adversary_policy(task))
+        scores[keep_best] = exact.line9_score(problem, agent, tables)
+        kept = result.diagnostics.get("line9_kept")
+    assert scores[False] < best["line9_L"] - 0.4  # the walk left the maximiser
+    assert math.isclose(scores[True], best["line9_L"], abs_tol=1e-9)
+    assert kept == 0.0  # the warm start won the rescoring
+
+
 def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_path):
     """End to end through the config: the ledger gets the planner's columns (ES rounds,
-    ``first_rounds`` in the first plan only, line 9's value and time, the subset
+    ``first_rounds`` in the first plan only, line 9's value, time and kept candidate, the subset
     posterior's size and the variance it leaves), and the oracle scored the evolution
     candidates among its own."""
     from pathlib import Path
@@ -147,11 +176,12 @@ def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_pat
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
     options = {"rounds": 3, "first_rounds": 5, "pairs": 2, "inner_iters": 1}
-    options |= {"subset_size": 5, "subset_mean": True}
+    options |= {"subset_size": 5, "subset_mean": True, "keep_best": True}
     cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=3)
     summary = run(cfg, tmp_path / "run")
     rows = Ledger.read(tmp_path / "run" / "episodes.csv")
     assert [r["line9_rounds"] for r in rows] == ["5", "3", "3"]  # the first plan's budget
+    assert all(r["line9_kept"] in ("0.0", "1.0", "2.0") for r in rows)
     assert all(float(r["planning_subset"]) <= 5 for r in rows)
     assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
     assert all(float(r["planning_mean_bound"]) > 0.0 for r in rows[1:])  # 5 of > 5 points
@@ -168,3 +198,5 @@ def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
         load_config(tiny, planner={"kind": "evolution", "policy": "mlp"})
     with pytest.raises(ValueError, match="subset_mean"):  # no subset to read it from
         load_config(tiny, planner={"kind": "evolution", "options": {"subset_mean": True}})
+    with pytest.raises(ValueError, match="keep_best"):
+        load_config(tiny, planner={"kind": "evolution", "options": {"keep_best": "yes"}})

@@ -22,10 +22,20 @@ every planning rollout of the episode, lines 9 and 10; 0 plans on the model itse
 ``subset_mean = true`` reads the mean from the subset too, its certified error folded
 into the width (theory/README.md, choice 52): each rollout step then costs kernel rows
 of |S| points instead of n + |S|.
+
+``keep_best = true`` makes a plan never worse than its warm start by line 9's own
+measure: ES ends at its last centre, and the objective moves between rounds (the
+adversary and the etas step), so that centre can be worse than where the plan began.
+Three candidates, the warm start, the round's centre that scored best against its own
+round's players, and the last centre, are rescored on one footing by
+[`select_restart`][gp_rhc.solvers.select_restart] (each against every candidate's
+adversary and etas and a fresh best response of ``iters`` steps, so none wins because
+its own adversary was weak; theory/README.md, choice 56).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 
@@ -36,7 +46,7 @@ from gp_rhc.hallucination import HallucinatedModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.planners.base import PlanningProblem
 from gp_rhc.planners.gradient import GradientPlayPlanner
-from gp_rhc.solvers import solve
+from gp_rhc.solvers import select_restart, solve
 from gp_rhc.validation import require_float, require_int
 
 
@@ -58,6 +68,8 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_size: > 0: plan on the subset posterior of at most that many points.
         subset_tol: its stopping tolerance (relative variance left at the data).
         subset_mean: with ``subset_size``, the mean from the subset too (certified).
+        keep_best: choose among the warm start, the best round's centre and the last
+            centre by an unbiased rescoring (the module docstring); false: the last.
     """
 
     def __init__(
@@ -74,6 +86,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_size: int = 0,
         subset_tol: float = 1e-3,
         subset_mean: bool = False,
+        keep_best: bool = False,
     ) -> None:
         if config.policy not in ("affine", "rbf"):
             raise ValueError(
@@ -96,11 +109,17 @@ class EvolutionPlanner(GradientPlayPlanner):
                 f"subset_size = {self.subset_size}"
             )
         self.subset_mean = subset_mean
+        if not isinstance(keep_best, bool):
+            raise ValueError(
+                f"config key `planner.options.keep_best`: true or false, got {keep_best!r}"
+            )
+        self.keep_best = keep_best
         self.generator = generator
         self.diagnostic_columns = (
             "line9_rounds",
             "line9_L",
             "line9_seconds",
+            *(("line9_kept",) if keep_best else ()),
             "line10_iters",
             "line10_L",
         )
@@ -124,8 +143,13 @@ class EvolutionPlanner(GradientPlayPlanner):
         eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
+        warm = best = self.snapshot(policy, opponent, etas) if self.keep_best else None
+        best_value = -float("inf")
         for _ in range(rounds):
-            es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
+            now = self.snapshot(policy, opponent, etas) if self.keep_best else None
+            value = es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
+            if self.keep_best and value > best_value:
+                best, best_value = now, value
             policy.set_vector(es.theta)
             if self.inner_iters:
                 solve(
@@ -138,11 +162,34 @@ class EvolutionPlanner(GradientPlayPlanner):
                     lr=budget["lr"],
                     tol=0.0,
                 )
-        final = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
-        with torch.no_grad():
-            value = float(final(policy.vector()[None])[0])
-        return {
-            "line9_rounds": es.iterations,
-            "line9_L": value,
-            "line9_seconds": time.perf_counter() - t0,
-        }
+        diagnostics = {"line9_rounds": es.iterations}
+        if self.keep_best:
+            candidates = [warm, best, self.snapshot(policy, opponent, etas)]
+            runs = [(_Scored(), candidate) for candidate in candidates]
+            winner, (pi, adv, et) = select_restart(
+                hm, runs, program, budget["lr"], self.config.iters
+            )
+            policy.set_vector(pi.vector())
+            opponent.load_state_dict(adv.state_dict())
+            for name, eta in etas.items():
+                eta.load_state_dict(et[name].state_dict())
+            value = winner.objective
+            diagnostics["line9_kept"] = float(next(k for k, r in enumerate(runs) if r[0] is winner))
+        else:
+            final = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
+            with torch.no_grad():
+                value = float(final(policy.vector()[None])[0])
+        diagnostics.update(line9_L=value, line9_seconds=time.perf_counter() - t0)
+        return diagnostics
+
+    @staticmethod
+    def snapshot(policy, opponent, etas: dict) -> tuple:
+        """Copies of (the agent, the adversary, the etas), a candidate for ``keep_best``."""
+        return copy.deepcopy(policy), copy.deepcopy(opponent), copy.deepcopy(etas)
+
+
+class _Scored:
+    """The result slot [`select_restart`][gp_rhc.solvers.select_restart] writes the
+    winner's score into."""
+
+    objective = float("nan")
