@@ -53,14 +53,14 @@ def over_starts(folder: Path, starts: int, seed: int = 11) -> list[dict]:
             traj = task.rollout(policy, adversary, starts, g)
         reward, cost = task.logged_reward(traj), task.logged_cost(traj)
         hit = (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
-        se = math.sqrt(starts)
+        root_n = math.sqrt(starts)
         rows.append(
             {
                 "episode": episode,
                 "reward": float(reward.mean()),
-                "reward_se": float(reward.std()) / se,
+                "reward_se": float(reward.std()) / root_n,
                 "cost": float(cost.mean()),
-                "cost_se": float(cost.std()) / se,
+                "cost_se": float(cost.std()) / root_n,
                 "at_target": float(hit.double().mean()),
             }
         )

@@ -37,7 +37,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
+from types import SimpleNamespace
 
 import torch
 
@@ -144,12 +146,11 @@ class EvolutionPlanner(GradientPlayPlanner):
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
         warm = best = self.snapshot(policy, opponent, etas) if self.keep_best else None
-        best_value = -float("inf")
+        best_value = -math.inf
         for _ in range(rounds):
-            now = self.snapshot(policy, opponent, etas) if self.keep_best else None
             value = es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
-            if self.keep_best and value > best_value:
-                best, best_value = now, value
+            if self.keep_best and value > best_value:  # the step left the players as they were
+                best, best_value = self.snapshot(policy, opponent, etas), value
             policy.set_vector(es.theta)
             if self.inner_iters:
                 solve(
@@ -165,7 +166,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         diagnostics = {"line9_rounds": es.iterations}
         if self.keep_best:
             candidates = [warm, best, self.snapshot(policy, opponent, etas)]
-            runs = [(_Scored(), candidate) for candidate in candidates]
+            runs = [(SimpleNamespace(objective=math.nan), candidate) for candidate in candidates]
             winner, (pi, adv, et) = select_restart(
                 hm, runs, program, budget["lr"], self.config.iters
             )
@@ -173,8 +174,10 @@ class EvolutionPlanner(GradientPlayPlanner):
             opponent.load_state_dict(adv.state_dict())
             for name, eta in etas.items():
                 eta.load_state_dict(et[name].state_dict())
-            value = winner.objective
-            diagnostics["line9_kept"] = float(next(k for k, r in enumerate(runs) if r[0] is winner))
+            value = winner.objective  # select_restart wrote the winner's score
+            diagnostics["line9_kept"] = float(
+                next(k for k, c in enumerate(candidates) if c[0] is pi)
+            )
         else:
             final = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
             with torch.no_grad():
@@ -186,10 +189,3 @@ class EvolutionPlanner(GradientPlayPlanner):
     def snapshot(policy, opponent, etas: dict) -> tuple:
         """Copies of (the agent, the adversary, the etas), a candidate for ``keep_best``."""
         return copy.deepcopy(policy), copy.deepcopy(opponent), copy.deepcopy(etas)
-
-
-class _Scored:
-    """The result slot [`select_restart`][gp_rhc.solvers.select_restart] writes the
-    winner's score into."""
-
-    objective = float("nan")
