@@ -20,6 +20,13 @@ def require_int(name: str, value: object, minimum: int = 1) -> int:
     return value
 
 
+def require_bool(name: str, value: object) -> bool:
+    """Return ``value``, or raise naming ``name`` if it is not true or false."""
+    if not isinstance(value, bool):
+        raise ValueError(f"`{name}` must be true or false, got {value!r}")
+    return value
+
+
 def require_float(
     name: str,
     value: object,

@@ -1,5 +1,6 @@
 """Antithetic evolution strategies: ranks, a planted optimum, and the batched objective."""
 
+import itertools
 import math
 
 import pytest
@@ -163,6 +164,53 @@ def test_keep_best_does_not_leave_a_better_warm_start_by_the_exact_dp_score():
     assert kept == 0.0  # the warm start won the rescoring
 
 
+def test_fresh_noise_gives_each_round_its_own_draw_and_line_10_the_plans(monkeypatch):
+    """With ``fresh_noise`` every ES round's objective reads a new draw of common noise
+    (from the planner's generator), and line 9's reported value and line 10 the plan's
+    own draw, reproduced here from the problem's generator seed; without it every round
+    reads the plan's draw."""
+    import gp_rhc.planners.evolution as evolution_planner
+    import gp_rhc.planners.gradient as gradient_planner
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import world
+
+    task, cfg, model = world()
+    seen = {"line9": [], "line10": []}
+
+    def spy(record, wrapped):
+        def call(*args, **kwargs):
+            hm = args[1] if record == "line10" else args[0]
+            seen[record].append(hm.noise.steps.clone())
+            return wrapped(*args, **kwargs)
+
+        return call
+
+    monkeypatch.setattr(
+        evolution_planner,
+        "hallucinated_objective",
+        spy("line9", evolution_planner.hallucinated_objective),
+    )
+    monkeypatch.setattr(gradient_planner, "solve", spy("line10", gradient_planner.solve))
+    plan_draw = CommonNoise.draw(task, 3, torch.Generator().manual_seed(8)).steps
+    for fresh in (False, True):
+        seen["line9"].clear(), seen["line10"].clear()
+        options = {"rounds": 4, "pairs": 1, "inner_iters": 0, "fresh_noise": fresh}
+        config = cfg.planner.__class__(kind="evolution", particles=3, iters=2, options=options)
+        planner = make_planner(task, config, torch.Generator().manual_seed(5))
+        generator = torch.Generator().manual_seed(8)
+        problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), generator)
+        planner.plan(problem, agent_policy(task), adversary_policy(task))
+        *rounds, final = seen["line9"]  # one objective per ES round, then line 9's value
+        assert len(rounds) == 4 and len(seen["line10"]) == 1
+        assert torch.equal(final, plan_draw) and torch.equal(seen["line10"][0], plan_draw)
+        if fresh:
+            assert all(not torch.equal(a, b) for a, b in itertools.combinations(rounds, 2))
+            assert all(not torch.equal(r, plan_draw) for r in rounds)
+        else:
+            assert all(torch.equal(r, plan_draw) for r in rounds)
+
+
 def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_path):
     """End to end through the config: the ledger gets the planner's columns (ES rounds,
     ``first_rounds`` in the first plan only, line 9's value, time and kept candidate, the subset
@@ -198,5 +246,6 @@ def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
         load_config(tiny, planner={"kind": "evolution", "policy": "mlp"})
     with pytest.raises(ValueError, match="subset_mean"):  # no subset to read it from
         load_config(tiny, planner={"kind": "evolution", "options": {"subset_mean": True}})
-    with pytest.raises(ValueError, match="keep_best"):
-        load_config(tiny, planner={"kind": "evolution", "options": {"keep_best": "yes"}})
+    for flag in ("keep_best", "fresh_noise"):
+        with pytest.raises(ValueError, match=f"planner.options.{flag}"):
+            load_config(tiny, planner={"kind": "evolution", "options": {flag: "yes"}})

@@ -31,6 +31,13 @@ round's players, and the last centre, are rescored on one footing by
 [`select_restart`][gp_rhc.solvers.select_restart] (each against every candidate's
 adversary and etas and a fresh best response of ``iters`` steps, so none wins because
 its own adversary was weak; theory/README.md, choice 56).
+
+``fresh_noise = true`` draws new common noise (``particles`` start states and step noise)
+for each ES round, its ES step and its inner steps alike; false plans every round on the
+plan's one draw. Line 9's objective is an expectation over starts and noise: on one
+draw of a few starts, 40 rounds a plan for many plans fit the agent to those starts
+(theory/README.md, choice 57). Line 10 and the ``keep_best`` rescoring use the plan's
+draw either way.
 """
 
 from __future__ import annotations
@@ -44,12 +51,12 @@ from types import SimpleNamespace
 import torch
 
 from gp_rhc.evolution import ESAscent, hallucinated_objective
-from gp_rhc.hallucination import HallucinatedModel
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.planners.base import PlanningProblem
 from gp_rhc.planners.gradient import GradientPlayPlanner
 from gp_rhc.solvers import select_restart, solve
-from gp_rhc.validation import require_float, require_int
+from gp_rhc.validation import require_bool, require_float, require_int
 
 
 class EvolutionPlanner(GradientPlayPlanner):
@@ -72,6 +79,8 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_mean: with ``subset_size``, the mean from the subset too (certified).
         keep_best: choose among the warm start, the best round's centre and the last
             centre by an unbiased rescoring (the module docstring); false: the last.
+        fresh_noise: a new draw of common noise for each ES round (the module
+            docstring); false: the plan's one draw for every round.
     """
 
     def __init__(
@@ -89,6 +98,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_tol: float = 1e-3,
         subset_mean: bool = False,
         keep_best: bool = False,
+        fresh_noise: bool = False,
     ) -> None:
         if config.policy not in ("affine", "rbf"):
             raise ValueError(
@@ -111,11 +121,8 @@ class EvolutionPlanner(GradientPlayPlanner):
                 f"subset_size = {self.subset_size}"
             )
         self.subset_mean = subset_mean
-        if not isinstance(keep_best, bool):
-            raise ValueError(
-                f"config key `planner.options.keep_best`: true or false, got {keep_best!r}"
-            )
-        self.keep_best = keep_best
+        self.keep_best = require_bool("planner.options.keep_best", keep_best)
+        self.fresh_noise = require_bool("planner.options.fresh_noise", fresh_noise)
         self.generator = generator
         self.diagnostic_columns = (
             "line9_rounds",
@@ -146,8 +153,10 @@ class EvolutionPlanner(GradientPlayPlanner):
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
         warm = best = self.snapshot(policy, opponent, etas) if self.keep_best else None
-        best_value = -math.inf
+        best_value, plan_noise = -math.inf, hm.noise
         for _ in range(rounds):
+            if self.fresh_noise:
+                hm.noise = CommonNoise.draw(self.task, plan_noise.n, self.generator)
             value = es.step(hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program))
             if self.keep_best and value > best_value:  # the step left the players as they were
                 best, best_value = self.snapshot(policy, opponent, etas), value
@@ -163,6 +172,7 @@ class EvolutionPlanner(GradientPlayPlanner):
                     lr=budget["lr"],
                     tol=0.0,
                 )
+        hm.noise = plan_noise
         diagnostics = {"line9_rounds": es.iterations}
         if self.keep_best:
             candidates = [warm, best, self.snapshot(policy, opponent, etas)]
