@@ -11,6 +11,12 @@ over episodes, each of one start, so the mean over starts is the like-for-like r
 A last row, "next", replays the pair the run planned after its last episode (from
 ``checkpoint.pt``: the learner's policy on all its data, e.g. 2,000 transitions).
 
+A second table tells the model's error from the planner's: the "next" pair replayed from
+the same starts and noise on the true f and on the final GP's mean (no hallucination),
+and the share of starts where the two agree on reaching the target. Where they agree, a
+pair that misses the target misses it on the model too: line 9 did not find a better
+agent, the data did not mislead it.
+
 Run: ``python experiments/pendulum_paper_code/over_starts.py FOLDER [FOLDER ...]
 [--starts N]`` (N = 200 by default; a few seconds a run).
 """
@@ -27,10 +33,37 @@ import torch
 from gp_rhc.audit import ledger_episodes
 from gp_rhc.config import config_from_dict
 from gp_rhc.envs import make
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import config_hash
 from gp_rhc.records import read_records
 
 TARGET_REWARD, TARGET_COST = -100.0, 60.0
+
+
+def at_target(task, traj) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The logged reward [n] and cost [n] of ``traj``'s episodes, and which meet the target."""
+    reward, cost = task.logged_reward(traj), task.logged_cost(traj)
+    return reward, cost, (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
+
+
+def model_against_truth(folder: Path, starts: int, seed: int = 11) -> dict:
+    """The pair planned after the run's last episode (``checkpoint.pt``) from ``starts``
+    starts on common noise, on the true f and on the final GP's mean: the mean logged
+    reward and cost of each, and the share of starts where both agree on the target."""
+    cfg = config_from_dict(json.loads((folder / "config.json").read_text()))
+    task = make(cfg.task, **cfg.task_options)
+    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    noise = CommonNoise.draw(task, starts, torch.Generator().manual_seed(seed))
+    mean_model = HallucinatedModel(task, algo.model, 1.0, noise, mean_only=True)
+    steps = {"true": true_step(task, noise), "model": mean_model.step(lambda z: 0.0)}
+    row, hits = {}, []
+    for name, step in steps.items():
+        with torch.no_grad():
+            traj = rollout_path(task, algo.policy, algo.adversary, step, noise)
+        reward, cost, hit = at_target(task, traj)
+        row |= {f"{name}_reward": float(reward.mean()), f"{name}_cost": float(cost.mean())}
+        hits.append(hit)
+    return row | {"agree": float((hits[0] == hits[1]).double().mean())}
 
 
 def over_starts(folder: Path, starts: int, seed: int = 11) -> list[dict]:
@@ -51,8 +84,7 @@ def over_starts(folder: Path, starts: int, seed: int = 11) -> list[dict]:
         g = torch.Generator().manual_seed(seed)  # the same starts for every episode
         with torch.no_grad():
             traj = task.rollout(policy, adversary, starts, g)
-        reward, cost = task.logged_reward(traj), task.logged_cost(traj)
-        hit = (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
+        reward, cost, hit = at_target(task, traj)
         root_n = math.sqrt(starts)
         rows.append(
             {
@@ -83,6 +115,16 @@ def main() -> None:
                 f"| {folder.name} | {row['episode']} | {row['reward']:.0f} ± "
                 f"{row['reward_se']:.0f} | {row['cost']:.0f} ± {row['cost_se']:.0f} | "
                 f"{row['at_target']:.2f} |"
+            )
+    print()
+    print("| run | next pair on the true f | on the GP mean | starts where both agree |")
+    print("|---|---|---|---|")
+    for folder in args.folders:
+        if (folder / "checkpoint.pt").exists():
+            m = model_against_truth(folder, args.starts)
+            print(
+                f"| {folder.name} | {m['true_reward']:.0f} / {m['true_cost']:.0f} | "
+                f"{m['model_reward']:.0f} / {m['model_cost']:.0f} | {m['agree']:.2f} |"
             )
 
 
