@@ -438,12 +438,12 @@ def ledger_episodes(run_dir: Path) -> dict[int, dict]:
 def finished_audit(run_dir: str | Path, opts: AuditOptions) -> tuple[list, dict] | None:
     """The audit already written in ``run_dir/audit`` when it belongs to the run's current
     config and checkpoint and was made with the options ``opts``; else None."""
-    from gp_rhc.config import config_from_dict
+    from gp_rhc.config import read_run_config
 
     run_dir = Path(run_dir)
     try:
         constants = json.loads((run_dir / "audit" / "constants.json").read_text())
-        cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+        cfg = read_run_config(run_dir)
         episodes = len(ledger_episodes(run_dir))
         with open(run_dir / "audit" / "lemmas.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
@@ -489,7 +489,7 @@ def audit_run(
         The rows and the constants.
     """
     from gp_rhc.algorithms import penalty_weight
-    from gp_rhc.config import config_from_dict
+    from gp_rhc.config import read_run_config
     from gp_rhc.envs import make
 
     opts = opts or AuditOptions()
@@ -501,7 +501,7 @@ def audit_run(
     for name in ("config.json", "episodes.csv"):
         if not (run_dir / name).exists():
             raise FileNotFoundError(f"{run_dir} is not a run folder: {name} is missing")
-    cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    cfg = read_run_config(run_dir)
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
     if not auditable(cfg, task):  # the sparse GP's variance is not the exact posterior's
@@ -635,11 +635,11 @@ def worst_case_trajectory(run_dir: str | Path, particles: int = 8) -> Path:
     state coordinate and the utility u, one row per particle and step (``series``,
     ``particle``, ``x``, ``mean``), what the trajectory figure draws. Reads the run's
     config and its last episode record."""
-    from gp_rhc.config import config_from_dict
+    from gp_rhc.config import read_run_config
     from gp_rhc.envs import make
 
     run_dir = Path(run_dir)
-    cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    cfg = read_run_config(run_dir)
     task = make(cfg.task, **cfg.task_options)
     done = len(ledger_episodes(run_dir))
     last = read_records(run_dir, done, config_hash(cfg.to_dict()))[-1]

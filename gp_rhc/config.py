@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 import sys
 import typing
@@ -296,6 +297,11 @@ def _build(cls, data: dict, where: str = ""):
 def config_from_dict(data: dict) -> RunConfig:
     """Validate a parsed TOML document (or any dict of the same shape)."""
     return _build(RunConfig, data)
+
+
+def read_run_config(run_dir: str | Path) -> RunConfig:
+    """The validated config a run folder was written with (its ``config.json``)."""
+    return config_from_dict(json.loads((Path(run_dir) / "config.json").read_text()))
 
 
 def read_toml(path: str | Path, what: str = "config file") -> dict:

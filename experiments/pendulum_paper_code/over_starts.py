@@ -24,14 +24,13 @@ Run: ``python experiments/pendulum_paper_code/over_starts.py FOLDER [FOLDER ...]
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
 import torch
 
 from gp_rhc.audit import ledger_episodes
-from gp_rhc.config import config_from_dict
+from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import config_hash
@@ -50,9 +49,8 @@ def model_against_truth(folder: Path, starts: int, seed: int = 11) -> dict:
     """The pair planned after the run's last episode (``checkpoint.pt``) from ``starts``
     starts on common noise, on the true f and on the final GP's mean: the mean logged
     reward and cost of each, and the share of starts where both agree on the target."""
-    cfg = config_from_dict(json.loads((folder / "config.json").read_text()))
-    task = make(cfg.task, **cfg.task_options)
     algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    task = algo.task
     noise = CommonNoise.draw(task, starts, torch.Generator().manual_seed(seed))
     mean_model = HallucinatedModel(task, algo.model, 1.0, noise, mean_only=True)
     steps = {"true": true_step(task, noise), "model": mean_model.step(lambda z: 0.0)}
@@ -70,7 +68,7 @@ def over_starts(folder: Path, starts: int, seed: int = 11) -> list[dict]:
     """Per episode of the run in ``folder``: the mean and standard error of the logged
     reward and cost of its played pair over ``starts`` true episodes, and the share of
     them at the target."""
-    cfg = config_from_dict(json.loads((folder / "config.json").read_text()))
+    cfg = read_run_config(folder)
     task = make(cfg.task, **cfg.task_options)
     if not hasattr(task, "logged_reward"):
         raise ValueError(f"{folder}: task {cfg.task!r} has no logged reward and cost")
