@@ -434,6 +434,35 @@ def union_value(hm, policy, adversary, eta_sets: list[dict], program: Program) -
         return float(program.combine(torch.tensor(J_r), torch.tensor(J_u)))
 
 
+def floor_etas(hm, policy, adversary, etas: dict, program: Program) -> int:
+    """Reset to eta = 0 each of ``program``'s etas that does worse than eta = 0 in its
+    own sense, at (``policy``, ``adversary``) on ``hm``'s common noise, in place.
+
+    eta = 0 (the mean model, every policy class here at zero parameters) lies in each
+    eta's class, so an optimistic eta (``eta_sign`` +1, eqn:opt_def) whose objective
+    (J_r, J_u, or L for a joint eta) is below eta = 0's, or a pessimistic one
+    (eqn:pes_def) above it, has been moved the wrong way by its solver: resetting it can
+    only bring the program's sup (inf) over eta closer (theory/README.md, choice 58).
+
+    Returns:
+        how many etas were reset.
+    """
+    zero = {name: copy.deepcopy(eta) for name, eta in etas.items()}
+    for eta in zero.values():
+        for p in eta.parameters():
+            p.data.zero_()
+    with torch.no_grad():
+        now = _evaluator(hm, policy, adversary, etas, program)()
+        mean = _evaluator(hm, policy, adversary, zero, program)()
+    reset = 0
+    for name in program.eta_names:
+        key = program.eta_objective(name)
+        if program.eta_sign * (float(mean[key].value) - float(now[key].value)) > 0:
+            etas[name].load_state_dict(zero[name].state_dict())
+            reset += 1
+    return reset
+
+
 def select_restart(hm, runs, program: Program, lr=0.05, fresh_iters=40):
     """Choose among restarts without favouring the one whose inner solve failed.
 

@@ -213,9 +213,9 @@ def test_fresh_noise_gives_each_round_its_own_draw_and_line_10_the_plans(monkeyp
 
 def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_path):
     """End to end through the config: the ledger gets the planner's columns (ES rounds,
-    ``first_rounds`` in the first plan only, line 9's value, time and kept candidate, the subset
-    posterior's size and the variance it leaves), and the oracle scored the evolution
-    candidates among its own."""
+    ``first_rounds`` in the first plan only, line 9's value, time, kept candidate and eta
+    resets, the subset posterior's size and the variance it leaves), and the oracle
+    scored the evolution candidates among its own."""
     from pathlib import Path
 
     from gp_rhc.config import load_config
@@ -224,12 +224,13 @@ def test_a_run_with_the_evolution_planner_records_its_columns_and_oracle(tmp_pat
 
     tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
     options = {"rounds": 3, "first_rounds": 5, "pairs": 2, "inner_iters": 1}
-    options |= {"subset_size": 5, "subset_mean": True, "keep_best": True}
+    options |= {"subset_size": 5, "subset_mean": True, "keep_best": True, "eta_floor": True}
     cfg = load_config(tiny, planner={"kind": "evolution", "options": options}, episodes=3)
     summary = run(cfg, tmp_path / "run")
     rows = Ledger.read(tmp_path / "run" / "episodes.csv")
     assert [r["line9_rounds"] for r in rows] == ["5", "3", "3"]  # the first plan's budget
     assert all(r["line9_kept"] in ("0.0", "1.0", "2.0") for r in rows)
+    assert all(0 <= float(r["line9_eta_floored"]) <= 2 * 3 for r in rows)  # 2 etas, 3 rounds
     assert all(float(r["planning_subset"]) <= 5 for r in rows)
     assert all(0.0 <= float(r["planning_variance_left"]) <= 1.0 for r in rows)
     assert all(float(r["planning_mean_bound"]) > 0.0 for r in rows[1:])  # 5 of > 5 points
@@ -246,6 +247,6 @@ def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
         load_config(tiny, planner={"kind": "evolution", "policy": "mlp"})
     with pytest.raises(ValueError, match="subset_mean"):  # no subset to read it from
         load_config(tiny, planner={"kind": "evolution", "options": {"subset_mean": True}})
-    for flag in ("keep_best", "fresh_noise"):
+    for flag in ("keep_best", "fresh_noise", "eta_floor"):
         with pytest.raises(ValueError, match=f"planner.options.{flag}"):
             load_config(tiny, planner={"kind": "evolution", "options": {flag: "yes"}})

@@ -204,3 +204,35 @@ def test_restarts_load_the_winner_and_line10_never_moves_the_agent(setup):
     before = pi.vector()
     solve_line10(hm, pi, adv, LAM, 20.0, etas=etas, iters=5, restarts=2)
     assert torch.equal(pi.vector(), before)  # line 10 never moves the agent
+
+
+def test_floor_etas_resets_exactly_the_etas_that_do_worse_than_the_mean_model(setup):
+    """eta = 0 is the mean model (read here from a beta = 0 model, not from zero
+    parameters): an optimistic eta whose J is below the mean model's is reset to it, one
+    above is left as it was; a pessimistic eta the other way round. Over six random agents
+    and large random etas both cases occur for both senses."""
+    from gp_rhc.hallucination import HallucinatedModel
+    from gp_rhc.solvers import floor_etas, line9, line10
+
+    task, hm = setup
+    mean = HallucinatedModel(task, hm.model, 1.0, hm.noise, mean_only=True)
+    outcomes = set()
+    for seed in range(6):
+        g = torch.Generator().manual_seed(100 + seed)
+        pi, adv = agent_policy(task).randomize(g), adversary_policy(task).randomize(g)
+        etas = {k: eta_policy(task).randomize(g, 3.0) for k in ("eta_r", "eta_u")}
+        J0 = dict(zip(("eta_r", "eta_u"), mean.J(pi, adv, etas["eta_r"]), strict=True))
+        for program in (line9(LAM, 0.0), line10(LAM, 0.0)):
+            moved = copy.deepcopy(etas)
+            floor_etas(hm, pi, adv, moved, program)
+            for k, index in (("eta_r", 0), ("eta_u", 1)):
+                before = float(hm.J(pi, adv, etas[k])[index].value)
+                after = float(hm.J(pi, adv, moved[k])[index].value)
+                mean_value = float(J0[k].value)
+                worse = program.eta_sign * (mean_value - before) > 0
+                outcomes.add((program.line, worse))
+                if worse:
+                    assert after == pytest.approx(mean_value, abs=1e-10)
+                else:
+                    assert torch.equal(moved[k].vector(), etas[k].vector())
+    assert outcomes == {(9, True), (9, False), (10, True), (10, False)}

@@ -38,6 +38,12 @@ plan's one draw. Line 9's objective is an expectation over starts and noise: on 
 draw of a few starts, 40 rounds a plan for many plans fit the agent to those starts
 (theory/README.md, choice 57). Line 10 and the ``keep_best`` rescoring use the plan's
 draw either way.
+
+``eta_floor = true`` resets, after each round's inner steps, each line-9 eta that scores
+below eta = 0 (the mean model) at the round's agent and adversary
+([`floor_etas`][gp_rhc.solvers.floor_etas]; theory/README.md, choice 58): gradient ascent
+of an eta through 200 steps can lower the very J it ascends, and line 9's "optimistic"
+value is then below the mean model's. The ledger's ``line9_eta_floored`` counts the resets.
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.planners.base import PlanningProblem
 from gp_rhc.planners.gradient import GradientPlayPlanner
-from gp_rhc.solvers import select_restart, solve
+from gp_rhc.solvers import floor_etas, select_restart, solve
 from gp_rhc.validation import require_bool, require_float, require_int
 
 
@@ -81,6 +87,8 @@ class EvolutionPlanner(GradientPlayPlanner):
             centre by an unbiased rescoring (the module docstring); false: the last.
         fresh_noise: a new draw of common noise for each ES round (the module
             docstring); false: the plan's one draw for every round.
+        eta_floor: reset each line-9 eta that scores below eta = 0 after each round
+            (the module docstring).
     """
 
     def __init__(
@@ -99,6 +107,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_mean: bool = False,
         keep_best: bool = False,
         fresh_noise: bool = False,
+        eta_floor: bool = False,
     ) -> None:
         if config.policy not in ("affine", "rbf"):
             raise ValueError(
@@ -123,12 +132,14 @@ class EvolutionPlanner(GradientPlayPlanner):
         self.subset_mean = subset_mean
         self.keep_best = require_bool("planner.options.keep_best", keep_best)
         self.fresh_noise = require_bool("planner.options.fresh_noise", fresh_noise)
+        self.eta_floor = require_bool("planner.options.eta_floor", eta_floor)
         self.generator = generator
         self.diagnostic_columns = (
             "line9_rounds",
             "line9_L",
             "line9_seconds",
             *(("line9_kept",) if keep_best else ()),
+            *(("line9_eta_floored",) if eta_floor else ()),
             "line10_iters",
             "line10_L",
         )
@@ -153,7 +164,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
         warm = best = self.snapshot(policy, opponent, etas) if self.keep_best else None
-        best_value, plan_noise = -math.inf, hm.noise
+        best_value, plan_noise, floored = -math.inf, hm.noise, 0
         for _ in range(rounds):
             if self.fresh_noise:
                 hm.noise = CommonNoise.draw(self.task, plan_noise.n, self.generator)
@@ -172,8 +183,12 @@ class EvolutionPlanner(GradientPlayPlanner):
                     lr=budget["lr"],
                     tol=0.0,
                 )
+            if self.eta_floor and not hm.mean_only:
+                floored += floor_etas(hm, policy, opponent, etas, program)
         hm.noise = plan_noise
         diagnostics = {"line9_rounds": es.iterations}
+        if self.eta_floor:
+            diagnostics["line9_eta_floored"] = float(floored)
         if self.keep_best:
             candidates = [warm, best, self.snapshot(policy, opponent, etas)]
             runs = [(SimpleNamespace(objective=math.nan), candidate) for candidate in candidates]
