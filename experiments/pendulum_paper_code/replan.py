@@ -54,7 +54,7 @@ def main() -> None:
     torch.set_num_threads(1)
     algo = torch.load(args.folder / "checkpoint.pt", weights_only=False)["algorithm"]
     planner, options = algo.planner, dict(args.options)
-    for key in ("fresh_noise", "keep_best"):  # checkpoints from before these options
+    for key in ("fresh_noise", "keep_best", "eta_floor"):  # checkpoints from before them
         if not hasattr(planner, key):
             setattr(planner, key, False)
     try:  # the planner's own checks of each option (names and values)
@@ -69,7 +69,8 @@ def main() -> None:
     result = algo.plan(torch.Generator().manual_seed(args.seed))
     seconds = time.perf_counter() - t0
     print(f"  after:  {read(algo.task, result.policy, result.adversary, args.starts)}")
-    print(f"  plan {seconds:.0f} s, line 9 value {result.diagnostics['line9_L']:.1f}")
+    line9 = {k: round(v, 1) for k, v in result.diagnostics.items() if k.startswith("line9")}
+    print(f"  plan {seconds:.0f} s, {line9}")
 
 
 if __name__ == "__main__":
