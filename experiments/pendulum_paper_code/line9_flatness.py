@@ -9,8 +9,14 @@ subset posterior of the evolution config), with the run's beta and with beta = 0
 mean model). If the planned, zero and random agents score alike with the run's beta, the
 hallucinated control does the work and line 9 cannot tell agents apart.
 
+Then the planned agent alone, with each beta: its value on 10 further draws of 8 starts
+(median, min, max: how much one plan's draw decides) and on one draw of 200 (the
+expectation line 9 stands for). With the run's beta it should be at least the beta = 0
+value, since eta = 0 is among the etas (eqn:opt_def); below it, the planner's etas are
+not optimistic (theory/README.md, choice 58).
+
 Run: ``python experiments/pendulum_paper_code/line9_flatness.py RESULTS_FOLDER``
-(a few seconds at n = 2,000 on one core).
+(under a minute at n = 2,000 on one core).
 """
 
 from __future__ import annotations
@@ -54,6 +60,22 @@ def main(folder: str) -> None:
         print(
             f"beta = {beta:g}: planned agent {float(values[0]):.1f}, zero agent "
             f"{float(values[1]):.1f}, random agents {others}"
+        )
+    for beta in (algo.beta, 0.0):
+        values = []
+        for n, seed in [(8, 100 + k) for k in range(10)] + [(200, 99)]:
+            draw = CommonNoise.draw(algo.task, n, torch.Generator().manual_seed(seed))
+            hm = HallucinatedModel(algo.task, posterior, beta, draw, mean_only=beta == 0.0)
+            objective = hallucinated_objective(
+                hm, algo.policy, opponent, etas["eta_r"], etas["eta_u"], program
+            )
+            with torch.no_grad():
+                values.append(float(objective(theta[None])[0]))
+        small = torch.tensor(values[:-1])
+        print(
+            f"beta = {beta:g}, planned agent: 10 draws of 8 starts median "
+            f"{float(small.median()):.1f} (min {float(small.min()):.1f}, max "
+            f"{float(small.max()):.1f}); 200 starts {values[-1]:.1f}"
         )
 
 
