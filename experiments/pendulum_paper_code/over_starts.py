@@ -45,11 +45,18 @@ def at_target(task, traj) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return reward, cost, (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
 
 
-def model_against_truth(folder: Path, starts: int, seed: int = 11) -> dict:
-    """The pair planned after the run's last episode (``checkpoint.pt``) from ``starts``
-    starts on common noise, on the true f and on the final GP's mean: the mean logged
-    reward and cost of each, and the share of starts where both agree on the target."""
-    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+def final_algorithm(folder: Path):
+    """The algorithm in the run's ``checkpoint.pt`` (its model, the pair planned after the
+    last episode), or None without one."""
+    path = folder / "checkpoint.pt"
+    return torch.load(path, weights_only=False)["algorithm"] if path.exists() else None
+
+
+def model_against_truth(algo, starts: int, seed: int = 11) -> dict:
+    """The pair ``algo`` planned after the run's last episode (``final_algorithm``) from
+    ``starts`` starts on common noise, on the true f and on the final GP's mean: the mean
+    logged reward and cost of each, and the share of starts where both agree on the
+    target."""
     task = algo.task
     noise = CommonNoise.draw(task, starts, torch.Generator().manual_seed(seed))
     mean_model = HallucinatedModel(task, algo.model, 1.0, noise, mean_only=True)
@@ -64,18 +71,19 @@ def model_against_truth(folder: Path, starts: int, seed: int = 11) -> dict:
     return row | {"agree": float((hits[0] == hits[1]).double().mean())}
 
 
-def over_starts(folder: Path, starts: int, seed: int = 11) -> list[dict]:
+def over_starts(folder: Path, starts: int, seed: int = 11, algo=None) -> list[dict]:
     """Per episode of the run in ``folder``: the mean and standard error of the logged
     reward and cost of its played pair over ``starts`` true episodes, and the share of
-    them at the target."""
+    them at the target, and a last row, "next", for the pair of ``algo`` (by default the
+    run's ``final_algorithm``, where it has one)."""
     cfg = read_run_config(folder)
     task = make(cfg.task, **cfg.task_options)
     if not hasattr(task, "logged_reward"):
         raise ValueError(f"{folder}: task {cfg.task!r} has no logged reward and cost")
     records = read_records(folder, len(ledger_episodes(folder)), config_hash(cfg.to_dict()))
     pairs = [(r.episode, r.policy, r.adversary) for r in records]
-    if (folder / "checkpoint.pt").exists():
-        algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    algo = final_algorithm(folder) if algo is None else algo
+    if algo is not None:
         pairs.append(("next", algo.policy, algo.adversary))
     rows = []
     for episode, policy, adversary in pairs:
@@ -107,8 +115,9 @@ def main() -> None:
     torch.set_num_threads(1)
     print("| run | episode | logged reward | logged cost | share of starts at the target |")
     print("|---|---|---|---|---|")
+    algos = {folder: final_algorithm(folder) for folder in args.folders}  # loaded once
     for folder in args.folders:
-        for row in over_starts(folder, args.starts):
+        for row in over_starts(folder, args.starts, algo=algos[folder]):
             print(
                 f"| {folder.name} | {row['episode']} | {row['reward']:.0f} ± "
                 f"{row['reward_se']:.0f} | {row['cost']:.0f} ± {row['cost_se']:.0f} | "
@@ -117,9 +126,9 @@ def main() -> None:
     print()
     print("| run | next pair on the true f | on the GP mean | starts where both agree |")
     print("|---|---|---|---|")
-    for folder in args.folders:
-        if (folder / "checkpoint.pt").exists():
-            m = model_against_truth(folder, args.starts)
+    for folder, algo in algos.items():
+        if algo is not None:
+            m = model_against_truth(algo, args.starts)
             print(
                 f"| {folder.name} | {m['true_reward']:.0f} / {m['true_cost']:.0f} | "
                 f"{m['model_reward']:.0f} / {m['model_cost']:.0f} | {m['agree']:.2f} |"

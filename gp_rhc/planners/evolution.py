@@ -123,13 +123,12 @@ class EvolutionPlanner(GradientPlayPlanner):
         self.inner_iters = require_int("planner.options.inner_iters", inner_iters, minimum=0)
         self.subset_size = require_int("planner.options.subset_size", subset_size, minimum=0)
         self.subset_tol = require_float("planner.options.subset_tol", subset_tol, low=0.0)
-        if not isinstance(subset_mean, bool) or (subset_mean and not self.subset_size):
+        self.subset_mean = require_bool("planner.options.subset_mean", subset_mean)
+        if subset_mean and not self.subset_size:
             raise ValueError(
-                "config key `planner.options.subset_mean`: true or false, and true only "
-                f"with `planner.options.subset_size` > 0; got {subset_mean!r} with "
-                f"subset_size = {self.subset_size}"
+                "config key `planner.options.subset_mean`: true only with "
+                f"`planner.options.subset_size` > 0; got subset_size = {self.subset_size}"
             )
-        self.subset_mean = subset_mean
         self.keep_best = require_bool("planner.options.keep_best", keep_best)
         self.fresh_noise = require_bool("planner.options.fresh_noise", fresh_noise)
         self.eta_floor = require_bool("planner.options.eta_floor", eta_floor)
