@@ -112,6 +112,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.starts < 2:
         parser.error(f"--starts must be at least 2 (a standard error), got {args.starts}")
+    for folder in args.folders:  # before any checkpoint is loaded
+        missing = [n for n in ("config.json", "episodes.csv") if not (folder / n).is_file()]
+        if missing:
+            parser.error(f"{folder} is not a results folder with episodes: no {', '.join(missing)}")
     torch.set_num_threads(1)
     print("| run | episode | logged reward | logged cost | share of starts at the target |")
     print("|---|---|---|---|---|")

@@ -35,7 +35,7 @@ import torch
 
 from gp_rhc.envs.base import Lipschitz, Task, Trajectory
 from gp_rhc.envs.shapes import ramp, ramp_lipschitz
-from gp_rhc.validation import require_float
+from gp_rhc.validation import require_bool, require_float
 
 G, M, L, DT, MAX_TORQUE, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 2.0, 8.0
 VARIANTS = ("swingup", "paper_code")
@@ -95,9 +95,7 @@ class PendulumTask(Task):
             "utility_temperature", utility_temperature, low=0.0, low_open=True
         )
         self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
-        if not isinstance(smooth_cost, bool):
-            raise TypeError(f"`smooth_cost` must be true or false, got {smooth_cost!r}")
-        if smooth_cost and not paper:
+        if require_bool("smooth_cost", smooth_cost) and not paper:
             raise ValueError("`smooth_cost` applies to variant='paper_code' only")
         self.smooth_cost = smooth_cost
         speed = MAX_SPEED + self.adversary_scale

@@ -119,3 +119,12 @@ def test_override_types_are_checked_before_use(kw, got):
 def test_empty_batches_are_fine(pend):
     out = pend.dynamics(torch.zeros(0, 2), torch.zeros(0, 1), torch.zeros(0, 2))
     assert out.shape == (0, 2)
+
+
+def test_a_task_built_directly_checks_its_flags():
+    # make() checks option types against the signature; the class checks again when built
+    # without it, with the ValueError its other options raise (it was a TypeError)
+    from gp_rhc.envs.pendulum import PendulumTask
+
+    with pytest.raises(ValueError, match="`smooth_cost` must be true or false, got 1"):
+        PendulumTask(variant="paper_code", smooth_cost=1)
