@@ -66,6 +66,17 @@ def reward_lipschitz(c_max: float) -> Lipschitz:
     return Lipschitz(grad_c / c_max, "exact: max ||grad c|| on {c <= c_max} / c_max")
 
 
+def utility_lipschitz(smooth_cost: bool, temperature: float, angle: str) -> Lipschitz:
+    """L_u of the paper code's utility: none for the indicator 1[|wrap th| <= 0.5]; for
+    the smooth sigmoid of ``angle`` (|wrap th| or cos th, each 1-Lipschitz in th),
+    1 / (4 temperature)."""
+    if not smooth_cost:
+        return Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
+    return Lipschitz(
+        ramp_lipschitz(temperature), f"bound: |d {angle}| <= 1 times 1 / (4 utility_temperature)"
+    )
+
+
 class PendulumTask(Task):
     """Pendulum swing-up against an adversary perturbing angle and angular velocity."""
 
@@ -118,13 +129,10 @@ class PendulumTask(Task):
         self.lipschitz = {
             "f": self.estimate_lipschitz("f"),
             "r": reward_lipschitz(self.c_max),
-            "u": Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
-            if paper and not smooth_cost
-            else Lipschitz(
-                ramp_lipschitz(self.utility_temperature),
-                "bound: |d |wrap th|| <= 1 times 1 / (4 utility_temperature)"
-                if paper
-                else "bound: |d cos| <= 1 times 1 / (4 utility_temperature)",
+            "u": utility_lipschitz(
+                smooth_cost or not paper,
+                self.utility_temperature,
+                "|wrap th|" if paper else "cos",
             ),
         }
 

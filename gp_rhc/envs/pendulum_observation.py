@@ -27,15 +27,15 @@ import math
 
 import torch
 
-from gp_rhc.envs.base import Lipschitz
 from gp_rhc.envs.pendulum import (
     MAX_SPEED,
     MAX_TORQUE,
     PendulumTask,
     gymnasium_step,
     reward_lipschitz,
+    utility_lipschitz,
 )
-from gp_rhc.validation import require_float
+from gp_rhc.validation import require_bool, require_float
 
 
 class PendulumObservationTask(PendulumTask):
@@ -55,8 +55,14 @@ class PendulumObservationTask(PendulumTask):
         b: float | None = None,
         adversary_scale: float = 0.05,
         cost_angle: float = 0.5,
+        smooth_cost: bool = False,
+        utility_temperature: float = 0.05,
     ) -> None:
-        self.variant, self.smooth_cost = "paper_code", False
+        self.variant = "paper_code"
+        self.smooth_cost = require_bool("smooth_cost", smooth_cost)
+        self.utility_temperature = require_float(
+            "utility_temperature", utility_temperature, low=0.0, low_open=True
+        )
         self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
         self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
         speed = MAX_SPEED + self.adversary_scale
@@ -79,7 +85,7 @@ class PendulumObservationTask(PendulumTask):
         self.lipschitz = {
             "f": self.estimate_lipschitz("f"),
             "r": reward_lipschitz(self.c_max),
-            "u": Lipschitz(None, "not Lipschitz: the published code's indicator cost"),
+            "u": utility_lipschitz(self.smooth_cost, self.utility_temperature, "|wrap o_th|"),
         }
 
     def initial_state(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -137,6 +137,35 @@ def test_observation_pendulum_reproduces_the_published_observation_attack():
     assert float(task.logged_cost(traj)[0]) == logged_cost
 
 
+def test_the_smooth_observation_attack_plans_on_the_observed_angle_and_logs_the_indicator():
+    """smooth_cost=True changes the utility only: the same states and logged reward and
+    cost as the indicator task, and u_h = sigmoid((0.5 - |wrap o_th|) / 0.05) of the
+    observed angle, not the true one."""
+    from gp_rhc.policies import adversary_policy, agent_policy
+
+    plain, smooth = make("pendulum_observation"), make("pendulum_observation", smooth_cost=True)
+    gen = torch.Generator().manual_seed(3)
+    pi, pibar = agent_policy(plain).randomize(gen, 1.0), adversary_policy(plain).randomize(gen, 3.0)
+    s0 = torch.tensor([0.45, 0.0, 0.45, 0.0], dtype=torch.float64)  # falls through 0.5
+    with torch.no_grad():
+        a, b = plain.rollout(pi, pibar, n=1, s0=s0), smooth.rollout(pi, pibar, n=1, s0=s0)
+    assert torch.equal(a.states, b.states)
+    assert smooth.logged(b) == plain.logged(a)
+
+    def wrapped(th):
+        return np.abs((th.numpy() + math.pi) % (2 * math.pi) - math.pi)
+
+    observed, true = wrapped(b.states[0, :-1, 0]), wrapped(b.states[0, :-1, 2])
+    assert np.allclose(a.utilities[0].numpy(), observed <= 0.5)
+    u = b.utilities[0].numpy()
+    assert np.allclose(u, 1 / (1 + np.exp(-(0.5 - observed) / 0.05)), rtol=1e-9, atol=0)
+    assert not np.allclose(u, 1 / (1 + np.exp(-(0.5 - true) / 0.05)), rtol=1e-3, atol=0)
+    assert 0.05 < u.mean() < 0.95  # the test passes near the threshold, where it matters
+    assert plain.L_u is None and smooth.L_u == pytest.approx(5.0)
+    with pytest.raises(TypeError, match="`smooth_cost` must be bool"):
+        make("pendulum_observation", smooth_cost="yes")
+
+
 def test_the_observation_attack_agent_sees_only_the_observation():
     from gp_rhc.policies import agent_policy
 
