@@ -434,7 +434,7 @@ def union_value(hm, policy, adversary, eta_sets: list[dict], program: Program) -
         return float(program.combine(torch.tensor(J_r), torch.tensor(J_u)))
 
 
-def floor_etas(hm, policy, adversary, etas: dict, program: Program) -> int:
+def floor_etas(hm, policy, adversary, etas: dict, program: Program, now: dict | None = None) -> int:
     """Reset to eta = 0 each of ``program``'s etas that does worse than eta = 0 in its
     own sense, at (``policy``, ``adversary``) on ``hm``'s common noise, in place.
 
@@ -444,6 +444,10 @@ def floor_etas(hm, policy, adversary, etas: dict, program: Program) -> int:
     (eqn:pes_def) above it, has been moved the wrong way by its solver: resetting it can
     only bring the program's sup (inf) over eta closer (theory/README.md, choice 58).
 
+    Args:
+        now: the objectives at the etas as they are, ``SolveResult.values`` of a solve
+            that ended at these players on ``hm``; without it they are evaluated here.
+
     Returns:
         how many etas were reset.
     """
@@ -452,12 +456,13 @@ def floor_etas(hm, policy, adversary, etas: dict, program: Program) -> int:
         for p in eta.parameters():
             p.data.zero_()
     with torch.no_grad():
-        now = _evaluator(hm, policy, adversary, etas, program)()
+        if now is None:
+            now = _values(_evaluator(hm, policy, adversary, etas, program)())
         mean = _evaluator(hm, policy, adversary, zero, program)()
     reset = 0
     for name in program.eta_names:
         key = program.eta_objective(name)
-        if program.eta_sign * (float(mean[key].value) - float(now[key].value)) > 0:
+        if program.eta_sign * (float(mean[key].value) - now[key]["value"]) > 0:
             etas[name].load_state_dict(zero[name].state_dict())
             reset += 1
     return reset

@@ -206,6 +206,34 @@ def test_restarts_load_the_winner_and_line10_never_moves_the_agent(setup):
     assert torch.equal(pi.vector(), before)  # line 10 never moves the agent
 
 
+def test_a_single_start_solve_reports_the_values_at_the_players_it_leaves(setup):
+    """What the evolution planner's eta floor reuses instead of evaluating again:
+    ``SolveResult.values`` of line 9's inner steps (the line-10 program, one start) are
+    J_r, J_u at the adversary and etas the solve leaves, as a fresh rollout scores them,
+    and the floor given them resets the same etas as the floor that evaluates."""
+    import dataclasses
+
+    from gp_rhc.solvers import floor_etas, line9, solve
+
+    task, hm = setup
+    g = torch.Generator().manual_seed(7)
+    pi, adv = agent_policy(task).randomize(g), adversary_policy(task).randomize(g)
+    etas = {k: eta_policy(task).randomize(g, 3.0) for k in ("eta_r", "eta_u")}
+    program = line9(LAM, 20.0)
+    res = solve(dataclasses.replace(program, line=10), hm, pi, adv, etas, iters=3, tol=0.0)
+    assert res.iterations == 3
+    with torch.no_grad():
+        J_r = hm.J(pi, adv, etas["eta_r"])[0]
+        J_u = hm.J(pi, adv, etas["eta_u"])[1]
+    assert res.values["J_r"]["value"] == pytest.approx(float(J_r.value), abs=1e-12)
+    assert res.values["J_u"]["value"] == pytest.approx(float(J_u.value), abs=1e-12)
+    given, evaluated = copy.deepcopy(etas), copy.deepcopy(etas)
+    n = floor_etas(hm, pi, adv, given, program, res.values)
+    assert n == floor_etas(hm, pi, adv, evaluated, program)
+    for k in etas:
+        assert torch.equal(given[k].vector(), evaluated[k].vector())
+
+
 def test_floor_etas_resets_exactly_the_etas_that_do_worse_than_the_mean_model(setup):
     """eta = 0 is the mean model (read here from a beta = 0 model, not from zero
     parameters): an optimistic eta whose J is below the mean model's is reset to it, one

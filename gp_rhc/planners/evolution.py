@@ -171,8 +171,9 @@ class EvolutionPlanner(GradientPlayPlanner):
             if self.keep_best and value > best_value:  # the step left the players as they were
                 best, best_value = self.snapshot(policy, opponent, etas), value
             policy.set_vector(es.theta)
+            inner_result = None
             if self.inner_iters:
-                solve(
+                inner_result = solve(
                     inner,
                     hm,
                     policy,
@@ -183,7 +184,8 @@ class EvolutionPlanner(GradientPlayPlanner):
                     tol=0.0,
                 )
             if self.eta_floor and not hm.mean_only:
-                floored += floor_etas(hm, policy, opponent, etas, program)
+                now = inner_result.values if inner_result else None  # at these players
+                floored += floor_etas(hm, policy, opponent, etas, program, now)
         hm.noise = plan_noise
         diagnostics = {"line9_rounds": es.iterations}
         if self.eta_floor:
