@@ -126,12 +126,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from gp_rhc.plotting import plot_all
     from gp_rhc.sweep import anchors_of, read_sweep, run_sweep
 
+    if args.timeout_min < 1:
+        print(f"gp-rhc sweep: --timeout-min must be >= 1, got {args.timeout_min}", file=sys.stderr)
+        return 2
     cells = run_sweep(
         args.sweep,
         backend=args.backend,
         workers=args.workers,
         cluster=args.cluster,
         keep_stale=args.keep_stale,
+        timeout_min=args.timeout_min,
     )
     out = Path(cells[0].out).parent  # every cell lives in the sweep's out folder
     figures_dir = read_sweep(args.sweep).get("figures", out / "figures")
@@ -233,6 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, default=None, help="local processes (the file's `workers`)"
     )
     p.add_argument("--cluster", default=None, help="submitit cluster: slurm, or local")
+    p.add_argument(
+        "--timeout-min",
+        type=int,
+        default=24 * 60,
+        help="each submitit job's time limit in minutes (a killed cell resumes on a rerun)",
+    )
     p.add_argument(
         "--keep-stale",
         action="store_true",

@@ -34,7 +34,9 @@ holds the complete, audited results of the cell's current config (the config has
 (its folder holds another config, e.g. after the base file changed) is cleared and
 rerun, or refused with ``keep_stale``. The sweep's figures draw its own cells only.
 ``backend="submitit"`` sends the same cells as a Slurm array (or, with ``cluster="local"``,
-runs them through submitit's local executor).
+runs them through submitit's local executor), each job with a time limit of
+``timeout_min`` minutes (24 hours by default: submitit's own defaults, 2 minutes locally
+and 5 on Slurm, would kill any real cell; a killed cell resumes when the sweep is rerun).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from gp_rhc.audit import auditable
 from gp_rhc.config import RunConfig, load_config, read_toml
 from gp_rhc.integrity import LOCK_NAME, IntegrityError, config_hash
 from gp_rhc.runner import config_differences, read_run_config
+from gp_rhc.validation import require_int
 
 SWEEP_KEYS = (
     "base",
@@ -303,6 +306,7 @@ def run_sweep(
     workers: int | None = None,
     cluster: str | None = None,
     keep_stale: bool = False,
+    timeout_min: int = 24 * 60,
 ) -> list[Cell]:
     """Run every cell of a sweep that is not finished; returns all its cells.
 
@@ -313,6 +317,7 @@ def run_sweep(
         cluster: submitit's cluster (``"slurm"``, or ``"local"``).
         keep_stale: refuse to run when a cell's folder holds results of another config,
             instead of clearing and rerunning it.
+        timeout_min: each submitit job's time limit in minutes (``backend="submitit"``).
 
     Raises:
         IntegrityError: ``keep_stale`` and some cells are stale (each is named).
@@ -322,6 +327,7 @@ def run_sweep(
 
     if backend not in ("local", "submitit"):
         raise ValueError(f"`backend` must be 'local' or 'submitit', got {backend!r}")
+    require_int("timeout_min", timeout_min)
     cells, data = load_sweep(path)
     states = {c.out: cell_state(c) for c in cells}
     stale = [c for c in cells if states[c.out] == "stale"]
@@ -358,6 +364,7 @@ def run_sweep(
 
         folder = Path(data["out"]) / "submitit"
         executor = submitit.AutoExecutor(folder=folder, cluster=cluster)
+        executor.update_parameters(timeout_min=timeout_min)
         futures = executor.map_array(
             run_cell_job, [c for c, _ in jobs], [audit] * len(jobs), [o for _, o in jobs]
         )

@@ -46,11 +46,26 @@ def test_local_pool_runs_then_skips_finished_cells(tmp_path, capsys):
     assert seeds == {0, 1}
 
 
-def test_submitit_local_executor_runs_the_same_cells(tmp_path):
-    pytest.importorskip("submitit")
+def test_submitit_local_executor_runs_the_same_cells(tmp_path, monkeypatch):
+    """The jobs get the sweep's time limit (24 hours by default), not submitit's own 2
+    minutes locally or 5 on Slurm, which killed these cells on a loaded machine."""
+    submitit = pytest.importorskip("submitit")
+    limits = []
+
+    class Spy(submitit.AutoExecutor):
+        def update_parameters(self, **kwargs):
+            limits.append(kwargs.get("timeout_min"))
+            super().update_parameters(**kwargs)
+
+    monkeypatch.setattr(submitit, "AutoExecutor", Spy)
     path = sweep_file(tmp_path)
     cells = run_sweep(path, backend="submitit", cluster="local")
     assert all(finished(c) for c in cells)
+    assert limits == [24 * 60]
+    (tmp_path / "bad").mkdir()
+    with pytest.raises(ValueError, match="`timeout_min` must be an integer >= 1, got 0"):
+        run_sweep(sweep_file(tmp_path / "bad"), backend="submitit", timeout_min=0)
+    assert not (tmp_path / "bad" / "out").exists()  # refused before any folder is written
 
 
 @pytest.mark.parametrize(
