@@ -66,11 +66,11 @@ def reward_lipschitz(c_max: float) -> Lipschitz:
     return Lipschitz(grad_c / c_max, "exact: max ||grad c|| on {c <= c_max} / c_max")
 
 
-def utility_lipschitz(smooth_cost: bool, temperature: float, angle: str) -> Lipschitz:
-    """L_u of the paper code's utility: none for the indicator 1[|wrap th| <= 0.5]; for
-    the smooth sigmoid of ``angle`` (|wrap th| or cos th, each 1-Lipschitz in th),
-    1 / (4 temperature)."""
-    if not smooth_cost:
+def utility_lipschitz(smooth: bool, temperature: float, angle: str) -> Lipschitz:
+    """L_u of a pendulum utility: none for the paper code's indicator 1[|wrap th| <= 0.5]
+    (``smooth`` False); for a sigmoid of ``angle`` (|wrap th| or cos th, each
+    1-Lipschitz in th), 1 / (4 temperature)."""
+    if not smooth:
         return Lipschitz(None, "not Lipschitz: the paper code's indicator cost")
     return Lipschitz(
         ramp_lipschitz(temperature), f"bound: |d {angle}| <= 1 times 1 / (4 utility_temperature)"
@@ -100,15 +100,10 @@ class PendulumTask(Task):
             raise ValueError(f"`variant` must be one of {VARIANTS}, got {variant!r}")
         self.variant = variant
         paper = variant == "paper_code"
-        self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
         self.height_threshold = require_float("height_threshold", height_threshold, -1.0, 1.0)
-        self.utility_temperature = require_float(
-            "utility_temperature", utility_temperature, low=0.0, low_open=True
-        )
-        self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
-        if require_bool("smooth_cost", smooth_cost) and not paper:
+        self._set_options(adversary_scale, utility_temperature, cost_angle, smooth_cost)
+        if smooth_cost and not paper:
             raise ValueError("`smooth_cost` applies to variant='paper_code' only")
-        self.smooth_cost = smooth_cost
         speed = MAX_SPEED + self.adversary_scale
         self.c_max = math.pi**2 + 0.1 * speed**2 + 0.001 * MAX_TORQUE**2
         horizon = (200 if paper else 100) if horizon is None else horizon
@@ -135,6 +130,15 @@ class PendulumTask(Task):
                 "|wrap th|" if paper else "cos",
             ),
         }
+
+    def _set_options(self, adversary_scale, utility_temperature, cost_angle, smooth_cost) -> None:
+        """Validate and set the options every pendulum variant shares."""
+        self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
+        self.utility_temperature = require_float(
+            "utility_temperature", utility_temperature, low=0.0, low_open=True
+        )
+        self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
+        self.smooth_cost = require_bool("smooth_cost", smooth_cost)
 
     def f(self, s, a, abar):
         newth, newthdot = gymnasium_step(s[..., 0], s[..., 1], a[..., 0])

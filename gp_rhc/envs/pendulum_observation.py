@@ -35,7 +35,6 @@ from gp_rhc.envs.pendulum import (
     reward_lipschitz,
     utility_lipschitz,
 )
-from gp_rhc.validation import require_bool, require_float
 
 
 class PendulumObservationTask(PendulumTask):
@@ -59,12 +58,7 @@ class PendulumObservationTask(PendulumTask):
         utility_temperature: float = 0.05,
     ) -> None:
         self.variant = "paper_code"
-        self.smooth_cost = require_bool("smooth_cost", smooth_cost)
-        self.utility_temperature = require_float(
-            "utility_temperature", utility_temperature, low=0.0, low_open=True
-        )
-        self.adversary_scale = require_float("adversary_scale", adversary_scale, low=0.0)
-        self.cost_angle = require_float("cost_angle", cost_angle, low=0.0, high=math.pi)
+        self._set_options(adversary_scale, utility_temperature, cost_angle, smooth_cost)
         speed = MAX_SPEED + self.adversary_scale
         self.c_max = math.pi**2 + 0.1 * speed**2 + 0.001 * MAX_TORQUE**2
         k = self.adversary_scale
