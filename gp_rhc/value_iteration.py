@@ -30,7 +30,7 @@ the torque takes ``torques`` evenly spaced values in [-2, 2], and the adversary 
 value) ``adversary_levels`` values per component in [-1, 1]. Finite torque levels and
 interpolation move the values either way, so a value is a computed estimate, not a
 certificate: refine the grid and report the change
-(``experiments/pendulum_paper_code/feasibility.py``). The brute-force test checks the
+(``experiments/feasibility.py``). The brute-force test checks the
 recursion itself on short horizons, where every action sequence can be enumerated.
 """
 

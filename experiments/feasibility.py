@@ -1,0 +1,117 @@
+"""Is an experiment's threshold b robustly feasible, and how far can pi* be below the
+best policy? Value iteration on the Pendulum tasks says.
+
+The oracle pi* of an experiment is the best policy a solver found in one class: it shows
+that *its* answer is or is not robustly feasible, and gives a lower bound on the robust
+reward. This script computes, by value iteration over a grid of (angle, speed)
+(``gp_rhc.value_iteration``, theory/README.md choice 59) on the experiment's true f with
+the process noise off, the mean over the experiment's start distribution of
+
+- the **game value** of J_u and J_r: max_pi min_pibar over all Markov policies of both
+  players. A b above the game value of J_u is infeasible against an unrestricted
+  state-feedback adversary; one below it is met by some Markov agent against every
+  adversary. The game value of J_r is what some agent attains against every adversary:
+  pi*'s robust reward below it is the price of its class and its solve;
+- the **fixed-adversary value** against abar = -tanh(10 thdot) on both components (an
+  affine adversary of the speed alone, which pushes against the motion; a member of the
+  affine class the ledger's best responses search): max over all agent policies, an
+  upper bound on every agent's robust value against that class. A b above it is
+  infeasible in every agent class;
+
+each at several grid sizes (the change under refinement is the discretisation's error),
+then the verdict on b.
+
+Experiments: ``pendulum_paper_code`` (200 steps from random starts, b = 140 on the
+sigmoid utility the ledger scores; also the indicator of the logged cost) and
+``pendulum`` (experiment 2a: 20 steps from upright, b = 14; its process noise, std
+0.005, is off here).
+
+Run: ``python experiments/feasibility.py EXPERIMENT [--quick]`` (``pendulum_paper_code``
+about 40 minutes on one core, ``pendulum`` about 10; ``--quick``: the two smallest
+grids, a minute or two).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from gp_rhc.envs import make
+from gp_rhc.policies import adversary_policy
+from gp_rhc.value_iteration import fixed_adversary_value, game_value
+
+EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J_r's finest
+    # grid too: the 200-step game costs about 15 minutes a value at 512 x 512)
+    "pendulum_paper_code": (dict(variant="paper_code", smooth_cost=True), 140.0, False),
+    "pendulum": (dict(horizon=20, s0=[0.0, 0.0], noise_std=0.0, b=14.0), 14.0, True),
+}
+
+
+def against_the_motion(task, k: float = 10.0):
+    """abar = -tanh(k thdot) on both components: an affine adversary of the speed."""
+    adv = adversary_policy(task, features=[1])
+    with torch.no_grad():
+        adv.W.fill_(-k)
+    return adv
+
+
+def timed(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
+
+
+def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int):
+    """(value, utility, grid, mean over starts, seconds) per objective, kind and grid."""
+    out = []
+    for objective in objectives:
+        for points in grids:
+            v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
+            out.append((f"game, {objective}", label, points, v.expected(task), s))
+        for points in grids:
+            adv = against_the_motion(task)
+            v, s = timed(fixed_adversary_value, task, adv, objective, points, points)
+            out.append((f"-tanh(10 thdot), {objective}", label, points, v.expected(task), s))
+    return out
+
+
+def verdict(b: float, game_u: float, fixed_u: float) -> str:
+    """What the finest grid's values say about b."""
+    if b <= game_u:
+        return f"b = {b:g} is feasible against every adversary (game value {game_u:.1f})"
+    if b > fixed_u:
+        return f"b = {b:g} is infeasible in every agent class (upper bound {fixed_u:.1f})"
+    return (
+        f"b = {b:g} is infeasible against an unrestricted adversary (game value "
+        f"{game_u:.1f}); against the affine class it is open (upper bound {fixed_u:.1f})"
+    )
+
+
+def main(name: str, quick: bool, levels: int) -> None:
+    torch.set_num_threads(1)
+    options, b, finest_J_r = EXPERIMENTS[name]
+    grids = [64, 128] if quick else [128, 256, 512]
+    task = make("pendulum", **options)
+    table = rows(task, "as the ledger scores", grids, ("J_u",), levels)
+    table += rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels)
+    if options.get("smooth_cost"):
+        logged = make("pendulum", **{**options, "smooth_cost": False})
+        table += rows(logged, "indicator (logged cost)", grids[:-1], ("J_u",), levels)
+    print(f"{name}: mean over the start distribution, b = {b:g}, {levels} push levels\n")
+    print("| value | utility | grid (angle x speed) | mean over starts | seconds |")
+    print("|---|---|---|---|---|")
+    for value, utility, points, mean, seconds in table:
+        print(f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |")
+    finest = {row[0]: row[3] for row in table if row[2] == grids[-1] and row[1] == table[0][1]}
+    print("\n" + verdict(b, finest["game, J_u"], finest["-tanh(10 thdot), J_u"]))
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
+    parser.add_argument("--quick", action="store_true", help="the two smallest grids only")
+    parser.add_argument("--levels", type=int, default=3, help="push levels per component")
+    args = parser.parse_args()
+    main(args.experiment, args.quick, args.levels)
