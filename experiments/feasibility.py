@@ -40,7 +40,7 @@ import torch
 
 from gp_rhc.envs import make
 from gp_rhc.policies import adversary_policy
-from gp_rhc.value_iteration import fixed_adversary_value, game_value
+from gp_rhc.value_iteration import feasibility_verdict, fixed_adversary_value, game_value
 
 EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J_r's finest
     # grid too: the 200-step game costs about 15 minutes a value at 512 x 512)
@@ -77,18 +77,6 @@ def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels
     return out
 
 
-def verdict(b: float, game_u: float, fixed_u: float) -> str:
-    """What the finest grid's values say about b."""
-    if b <= game_u:
-        return f"b = {b:g} is feasible against every adversary (game value {game_u:.1f})"
-    if b > fixed_u:
-        return f"b = {b:g} is infeasible in every agent class (upper bound {fixed_u:.1f})"
-    return (
-        f"b = {b:g} is infeasible against an unrestricted adversary (game value "
-        f"{game_u:.1f}); against the affine class it is open (upper bound {fixed_u:.1f})"
-    )
-
-
 def main(name: str, quick: bool, levels: int) -> None:
     torch.set_num_threads(1)
     options, b, finest_J_r = EXPERIMENTS[name]
@@ -105,7 +93,7 @@ def main(name: str, quick: bool, levels: int) -> None:
     for value, utility, points, mean, seconds in table:
         print(f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |")
     finest = {row[0]: row[3] for row in table if row[2] == grids[-1] and row[1] == table[0][1]}
-    print("\n" + verdict(b, finest["game, J_u"], finest["-tanh(10 thdot), J_u"]))
+    print("\n" + feasibility_verdict(b, finest["game, J_u"], finest["-tanh(10 thdot), J_u"]))
 
 
 if __name__ == "__main__":

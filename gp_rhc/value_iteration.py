@@ -247,3 +247,21 @@ def fixed_adversary_value(
         chunk,
     )
     return GridValue(V, speed_max, objective, "fixed adversary", torques, 1)
+
+
+def feasibility_verdict(b: float, game_u: float, upper_u: float) -> str:
+    """What a game value and a fixed-adversary value of J_u say about a threshold b.
+
+    b <= the game value: some Markov agent meets b against every adversary (feasible);
+    b > the fixed-adversary value: no agent of any class meets b against an adversary
+    class that holds that adversary (infeasible); in between, infeasible against an
+    unrestricted adversary and open against the class.
+    """
+    if b <= game_u:
+        return f"b = {b:g} is feasible against every adversary (game value {game_u:.1f})"
+    if b > upper_u:
+        return f"b = {b:g} is infeasible in every agent class (upper bound {upper_u:.1f})"
+    return (
+        f"b = {b:g} is infeasible against an unrestricted adversary (game value "
+        f"{game_u:.1f}); against the affine class it is open (upper bound {upper_u:.1f})"
+    )

@@ -17,7 +17,7 @@ from gp_rhc.envs import make
 from gp_rhc.envs.pendulum import angle_normalize
 from gp_rhc.hallucination import CommonNoise, rollout_sums, true_step
 from gp_rhc.policies import adversary_policy
-from gp_rhc.value_iteration import fixed_adversary_value, game_value
+from gp_rhc.value_iteration import feasibility_verdict, fixed_adversary_value, game_value
 
 H = 3
 STARTS = torch.tensor(
@@ -141,3 +141,10 @@ def test_what_the_grid_cannot_represent_is_refused(task):
         game_value(task, "J", 8, 8, horizon=1)
     with pytest.raises(ValueError, match="adversary_levels"):
         game_value(task, "J_u", 8, 8, adversary_levels=1, horizon=1)
+
+
+@pytest.mark.parametrize(
+    "b,word", [(19.0, "is feasible"), (21.0, "infeasible in every"), (20.5, "open")]
+)
+def test_the_verdict_reads_the_bracket(b, word):
+    assert word in feasibility_verdict(b, game_u=20.0, upper_u=20.8)
