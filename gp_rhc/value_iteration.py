@@ -132,11 +132,15 @@ def _axes(task, angle_points: int, speed_points: int) -> tuple[torch.Tensor, flo
     return torch.cartesian_prod(angles, speeds), speed_max
 
 
-def _iterate(task, objective, S, speed_max, grid_shape, torques, pushes, horizon, chunk):
-    """V_0 [A, V] of max_a min_abar [g + V_{h+1}(f)] over ``horizon`` steps.
+def _iterate(task, objective, angle_points, speed_points, torques, pushes, horizon, chunk):
+    """(V_0 [A, V] of max_a min_abar [g + V_{h+1}(f)] over ``horizon`` steps (default
+    H), the speed half-width).
 
-    ``pushes(S_chunk)`` gives the adversary's candidates at each state [G, B, 2] (B = 1
-    for a fixed adversary)."""
+    ``pushes(S_chunk)`` gives the adversary's candidates at each grid state [G, B, 2]
+    (B = 1 for a fixed adversary)."""
+    S, speed_max = _axes(task, angle_points, speed_points)
+    grid_shape = (angle_points, speed_points)
+    horizon = task.horizon if horizon is None else horizon
     if objective not in OBJECTIVES:
         raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
     stage_of = task.r if objective == "J_r" else task.u
@@ -155,7 +159,7 @@ def _iterate(task, objective, S, speed_max, grid_shape, torques, pushes, horizon
         V = torch.cat(
             [(g + interpolate(V, speed_max, nxt)).amin(2).amax(1) for g, nxt in parts]
         ).reshape(grid_shape)
-    return V
+    return V, speed_max
 
 
 def game_value(
@@ -183,21 +187,16 @@ def game_value(
     Returns:
         the [`GridValue`][gp_rhc.value_iteration.GridValue].
     """
-    S, speed_max = _axes(task, angle_points, speed_points)
     levels = torch.linspace(
         -1.0, 1.0, require_int("adversary_levels", adversary_levels, minimum=2), dtype=torch.float64
     )
     box = torch.cartesian_prod(levels, levels)  # [B, 2]
-    V = _iterate(
-        task,
-        objective,
-        S,
-        speed_max,
-        (angle_points, speed_points),
-        torques,
-        lambda s: box.expand(s.shape[0], *box.shape),
-        task.horizon if horizon is None else horizon,
-        chunk,
+
+    def pushes(s):
+        return box.expand(s.shape[0], *box.shape)
+
+    V, speed_max = _iterate(
+        task, objective, angle_points, speed_points, torques, pushes, horizon, chunk
     )
     return GridValue(V, speed_max, objective, "game", torques, adversary_levels)
 
@@ -221,30 +220,21 @@ def fixed_adversary_value(
     points, a shift of the angle by 2 pi must leave its output unchanged, and refused
     otherwise.
     """
-    S, speed_max = _axes(task, angle_points, speed_points)
-    shifted = S + torch.tensor([2 * math.pi, 0.0], dtype=torch.float64)
-    with torch.no_grad():
-        if not torch.allclose(adversary(S), adversary(shifted), rtol=0.0, atol=1e-12):
-            raise ValueError(
-                "the adversary's output changes when the angle moves by 2 pi, so the "
-                "wrapped grid cannot represent it; use one of the speed alone "
-                "(adversary_policy(task, features=[1]))"
-            )
+    turn = torch.tensor([2 * math.pi, 0.0], dtype=torch.float64)
 
     def pushes(s):
         with torch.no_grad():
-            return adversary(s)[:, None]  # [G, 1, 2]
+            abar = adversary(s)
+            if not torch.allclose(abar, adversary(s + turn), rtol=0.0, atol=1e-12):
+                raise ValueError(
+                    "the adversary's output changes when the angle moves by 2 pi, so the "
+                    "wrapped grid cannot represent it; use one of the speed alone "
+                    "(adversary_policy(task, features=[1]))"
+                )
+        return abar[:, None]  # [G, 1, 2]
 
-    V = _iterate(
-        task,
-        objective,
-        S,
-        speed_max,
-        (angle_points, speed_points),
-        torques,
-        pushes,
-        task.horizon if horizon is None else horizon,
-        chunk,
+    V, speed_max = _iterate(
+        task, objective, angle_points, speed_points, torques, pushes, horizon, chunk
     )
     return GridValue(V, speed_max, objective, "fixed adversary", torques, 1)
 
