@@ -26,8 +26,8 @@ Discretisation, and how the numbers could be wrong: the angle is periodic (the p
 f, r and u depend on it through sin and the wrapped angle only) and sampled at
 ``angle_points`` points, the speed at ``speed_points`` points on [-(8 + scale), 8 + scale]
 (every reachable speed), V_{h+1} is read between grid points by bilinear interpolation,
-the torque takes ``torques`` evenly spaced values in [-2, 2], and the adversary (game
-value) ``adversary_levels`` values per component in [-1, 1]. Finite torque levels and
+the torque takes ``torques`` evenly spaced values in its box [-2, 2], and the adversary
+(game value) ``adversary_levels`` values per component of its box [-1, 1]. Finite torque levels and
 interpolation move the values either way, so a value is a computed estimate, not a
 certificate: refine the grid and report the change
 (``experiments/feasibility.py``). The brute-force test checks the
@@ -144,7 +144,8 @@ def _iterate(task, objective, angle_points, speed_points, torques, pushes, horiz
     if objective not in OBJECTIVES:
         raise ValueError(f"`objective` must be 'J_r' or 'J_u', got {objective!r}")
     stage_of = task.r if objective == "J_r" else task.u
-    a = torch.linspace(-2.0, 2.0, require_int("torques", torques, minimum=2), dtype=torch.float64)
+    low, high = float(task.action_low[0]), float(task.action_high[0])  # the torque box
+    a = torch.linspace(low, high, require_int("torques", torques, minimum=2), dtype=torch.float64)
     a = a[None, :, None, None]  # [1, Na, 1, 1]
     parts = []  # per chunk: (stage [G, Na, B], next states [G, Na, B, 2])
     for lo in range(0, S.shape[0], chunk):
@@ -187,10 +188,12 @@ def game_value(
     Returns:
         the [`GridValue`][gp_rhc.value_iteration.GridValue].
     """
-    levels = torch.linspace(
-        -1.0, 1.0, require_int("adversary_levels", adversary_levels, minimum=2), dtype=torch.float64
-    )
-    box = torch.cartesian_prod(levels, levels)  # [B, 2]
+    n = require_int("adversary_levels", adversary_levels, minimum=2)
+    axes = [
+        torch.linspace(float(lo), float(hi), n, dtype=torch.float64)
+        for lo, hi in zip(task.adversary_low, task.adversary_high, strict=True)
+    ]
+    box = torch.cartesian_prod(*axes)  # [B, 2]: the push box's levels
 
     def pushes(s):
         return box.expand(s.shape[0], *box.shape)
