@@ -39,22 +39,18 @@ import time
 import torch
 
 from gp_rhc.envs import make
-from gp_rhc.policies import adversary_policy
-from gp_rhc.value_iteration import feasibility_verdict, fixed_adversary_value, game_value
+from gp_rhc.value_iteration import (
+    feasibility_verdict,
+    fixed_adversary_value,
+    game_value,
+    speed_adversary,
+)
 
 EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J_r's finest
     # grid too: the 200-step game costs about 15 minutes a value at 512 x 512)
     "pendulum_paper_code": (dict(variant="paper_code", smooth_cost=True), 140.0, False),
     "pendulum": (dict(horizon=20, s0=[0.0, 0.0], noise_std=0.0, b=14.0), 14.0, True),
 }
-
-
-def against_the_motion(task, k: float = 10.0):
-    """abar = -tanh(k thdot) on both components: an affine adversary of the speed."""
-    adv = adversary_policy(task, features=[1])
-    with torch.no_grad():
-        adv.W.fill_(-k)
-    return adv
 
 
 def timed(fn, *args, **kw):
@@ -71,7 +67,7 @@ def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels
             v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
             out.append((f"game, {objective}", label, points, v.expected(task), s))
         for points in grids:
-            adv = against_the_motion(task)
+            adv = speed_adversary(task, weight=-10.0)  # against the motion
             v, s = timed(fixed_adversary_value, task, adv, objective, points, points)
             out.append((f"-tanh(10 thdot), {objective}", label, points, v.expected(task), s))
     return out

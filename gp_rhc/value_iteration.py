@@ -27,11 +27,11 @@ f, r and u depend on it through sin and the wrapped angle only) and sampled at
 ``angle_points`` points, the speed at ``speed_points`` points on [-(8 + scale), 8 + scale]
 (every reachable speed), V_{h+1} is read between grid points by bilinear interpolation,
 the torque takes ``torques`` evenly spaced values in its box [-2, 2], and the adversary
-(game value) ``adversary_levels`` values per component of its box [-1, 1]. Finite torque levels and
-interpolation move the values either way, so a value is a computed estimate, not a
-certificate: refine the grid and report the change
-(``experiments/feasibility.py``). The brute-force test checks the
-recursion itself on short horizons, where every action sequence can be enumerated.
+(game value) ``adversary_levels`` values per component of its box [-1, 1]. Finite
+torque levels and interpolation move the values either way, so a value is a computed
+estimate, not a certificate: refine the grid and report the change
+(``experiments/feasibility.py``). The brute-force test checks the recursion itself on
+short horizons, where every action sequence can be enumerated.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import torch
 
-from gp_rhc.policies import BoxPolicy
+from gp_rhc.policies import AffinePolicy, BoxPolicy, adversary_policy
 from gp_rhc.validation import require_int
 
 OBJECTIVES = ("J_r", "J_u")
@@ -119,7 +119,7 @@ def check_pendulum(task) -> float:
             f"value iteration needs deterministic dynamics; task noise_std = "
             f"{task.noise_std:g} (pass noise_std=0, or use variant='paper_code')"
         )
-    return 8.0 + task.adversary_scale
+    return float(task.state_high[1])  # every reachable speed: 8 + the push's scale
 
 
 def _axes(task, angle_points: int, speed_points: int) -> tuple[torch.Tensor, float]:
@@ -161,6 +161,17 @@ def _iterate(task, objective, angle_points, speed_points, torques, pushes, horiz
             [(g + interpolate(V, speed_max, nxt)).amin(2).amax(1) for g, nxt in parts]
         ).reshape(grid_shape)
     return V, speed_max
+
+
+def speed_adversary(task, weight: float = 0.0, bias: float = 0.0) -> AffinePolicy:
+    """abar = tanh(weight thdot + bias) on both components: an affine adversary of the
+    speed alone (a member of the affine class, and one the wrapped grid represents).
+    ``weight`` = -10 pushes against the motion."""
+    adv = adversary_policy(task, features=[1])
+    with torch.no_grad():
+        adv.W.fill_(weight)
+        adv.c.fill_(bias)
+    return adv
 
 
 def game_value(
@@ -219,9 +230,9 @@ def fixed_adversary_value(
     adversary class containing pibar0 (weak duality; the module docstring).
 
     The adversary must not depend on the unwrapped angle (the grid wraps it): e.g. an
-    affine adversary of the speed alone (``features=[1]``). This is checked at the grid
-    points, a shift of the angle by 2 pi must leave its output unchanged, and refused
-    otherwise.
+    affine adversary of the speed alone (``features=[1]``, as `speed_adversary` builds).
+    This is checked at the grid points, a shift of the angle by 2 pi must leave its
+    output unchanged, and refused otherwise.
     """
     turn = torch.tensor([2 * math.pi, 0.0], dtype=torch.float64)
 

@@ -17,11 +17,17 @@ from gp_rhc.envs import make
 from gp_rhc.envs.pendulum import angle_normalize
 from gp_rhc.hallucination import CommonNoise, rollout_sums, true_step
 from gp_rhc.policies import adversary_policy
-from gp_rhc.value_iteration import feasibility_verdict, fixed_adversary_value, game_value
+from gp_rhc.value_iteration import (
+    feasibility_verdict,
+    fixed_adversary_value,
+    game_value,
+    speed_adversary,
+)
 
 H = 3
 STARTS = torch.tensor(
-    [[0.3, 0.5], [-0.6, -2.0], [0.45, -0.2], [0.5, 1.5], [2.5, 1.0]], dtype=torch.float64
+    [[0.3, 0.5], [-0.6, -2.0], [0.45, -0.2], [0.5, 1.5], [2.5, 1.0], [-2.0, 7.9]],
+    dtype=torch.float64,
 )
 TORQUES = torch.linspace(-2.0, 2.0, 3, dtype=torch.float64)
 PUSHES = torch.cartesian_prod(*[torch.tensor([-1.0, 1.0], dtype=torch.float64)] * 2)
@@ -63,29 +69,14 @@ def test_the_game_value_matches_the_enumerated_game_tree(task, objective, tol):
 
 def test_the_adversary_lowers_the_game_value_where_it_can_push_the_pendulum_out(task):
     v = game_value(task, "J_u", 256, 256, torques=3, adversary_levels=2, horizon=H)
-    calm = fixed_adversary_value(task, constant_push(task, 0.0), "J_u", 256, 256, 3, horizon=H)
+    calm = fixed_adversary_value(task, speed_adversary(task), "J_u", 256, 256, 3, horizon=H)
     # at |th| = 0.45 moving out, two pushes of 0.05 leave the band: the game loses utility
     s = torch.tensor([[0.45, 1.0]], dtype=torch.float64)
     assert float(v.at(s)[0]) < float(calm.at(s)[0]) - 0.3
 
 
-def constant_push(task, level):
-    """An affine adversary of the speed alone with W = 0: abar = tanh(level) everywhere."""
-    adv = adversary_policy(task, features=[1])
-    with torch.no_grad():
-        adv.c.fill_(level)
-    return adv
-
-
-def against_the_motion(task):
-    adv = adversary_policy(task, features=[1])
-    with torch.no_grad():
-        adv.W.fill_(-10.0)
-    return adv
-
-
 def test_a_fixed_adversary_value_is_the_best_action_sequence(task):
-    adv = against_the_motion(task)
+    adv = speed_adversary(task, weight=-10.0)
     levels = torch.linspace(-2.0, 2.0, 5, dtype=torch.float64)
     v = fixed_adversary_value(task, adv, "J_u", 256, 256, torques=5, horizon=H)
     for s0 in STARTS:
@@ -112,7 +103,7 @@ def test_no_policy_beats_the_fixed_adversary_value():
     """50-step rollouts of a swing-up controller against the adversary stay below the
     value from every start, and reach it where holding the top is all there is to do."""
     task = make("pendulum", variant="paper_code", smooth_cost=True, horizon=50, b=10.0)
-    adv = against_the_motion(task)
+    adv = speed_adversary(task, weight=-10.0)
     v = fixed_adversary_value(task, adv, "J_u", 128, 128)
     noise = CommonNoise.draw(task, 64, torch.Generator().manual_seed(3))
     with torch.no_grad():
