@@ -12,11 +12,14 @@ the process noise off, the mean over the experiment's start distribution of
   state-feedback adversary; one below it is met by some Markov agent against every
   adversary. The game value of J_r is what some agent attains against every adversary:
   pi*'s robust reward below it is the price of its class and its solve;
-- the **fixed-adversary value** against abar = -tanh(10 thdot) on both components (an
-  affine adversary of the speed alone, which pushes against the motion; a member of the
-  affine class the ledger's best responses search): max over all agent policies, an
-  upper bound on every agent's robust value against that class. A b above it is
-  infeasible in every agent class;
+- the **fixed-adversary value** against an affine adversary of the speed alone (a
+  member of the affine class the ledger's best responses search): max over all agent
+  policies, an upper bound on every agent's robust value against that class. A b above
+  it is infeasible in every agent class. Two such adversaries: abar = -tanh(10 thdot) on
+  both components (pushes against the motion), and the tightest of the speed-only
+  family found by ``tightest_speed_adversary`` (a weight grid, then Nelder-Mead over
+  the two weights and biases, at half the smallest grid); the verdict takes the smaller
+  bound;
 
 each at several grid sizes (the change under refinement is the discretisation's error),
 then the verdict on b.
@@ -44,6 +47,7 @@ from gp_rhc.value_iteration import (
     fixed_adversary_value,
     game_value,
     speed_adversary,
+    tightest_speed_adversary,
 )
 
 EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J_r's finest
@@ -66,10 +70,15 @@ def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels
         for points in grids:
             v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
             out.append((f"game, {objective}", label, points, v.expected(task), s))
-        for points in grids:
-            adv = speed_adversary(task, weight=-10.0)  # against the motion
-            v, s = timed(fixed_adversary_value, task, adv, objective, points, points)
-            out.append((f"-tanh(10 thdot), {objective}", label, points, v.expected(task), s))
+        (tight, _), search = timed(tightest_speed_adversary, task, objective, grids[0] // 2)
+        adversaries = {
+            "-tanh(10 thdot)": speed_adversary(task, weight=-10.0),  # against the motion
+            f"tightest speed-only ({search:.0f} s search)": tight,
+        }
+        for name, adv in adversaries.items():
+            for points in grids:
+                v, s = timed(fixed_adversary_value, task, adv, objective, points, points)
+                out.append((f"{name}, {objective}", label, points, v.expected(task), s))
     return out
 
 
@@ -88,8 +97,12 @@ def main(name: str, quick: bool, levels: int) -> None:
     print("|---|---|---|---|---|")
     for value, utility, points, mean, seconds in table:
         print(f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |")
-    finest = {row[0]: row[3] for row in table if row[2] == grids[-1] and row[1] == table[0][1]}
-    print("\n" + feasibility_verdict(b, finest["game, J_u"], finest["-tanh(10 thdot), J_u"]))
+    finest = [row for row in table if row[2] == grids[-1] and row[1] == table[0][1]]
+    game = next(mean for value, _, _, mean, _ in finest if value == "game, J_u")
+    bound = min(
+        mean for value, _, _, mean, _ in finest if value.endswith("J_u") and "game" not in value
+    )
+    print("\n" + feasibility_verdict(b, game, bound))
 
 
 if __name__ == "__main__":

@@ -163,15 +163,57 @@ def _iterate(task, objective, angle_points, speed_points, torques, pushes, horiz
     return V, speed_max
 
 
-def speed_adversary(task, weight: float = 0.0, bias: float = 0.0) -> AffinePolicy:
-    """abar = tanh(weight thdot + bias) on both components: an affine adversary of the
-    speed alone (a member of the affine class, and one the wrapped grid represents).
-    ``weight`` = -10 pushes against the motion."""
+def speed_adversary(task, weight=0.0, bias=0.0) -> AffinePolicy:
+    """abar_j = tanh(weight_j thdot + bias_j): an affine adversary of the speed alone (a
+    member of the affine class, and one the wrapped grid represents). ``weight`` and
+    ``bias`` are numbers (the same on both components) or one per component; ``weight``
+    = -10 pushes against the motion."""
     adv = adversary_policy(task, features=[1])
     with torch.no_grad():
-        adv.W.fill_(weight)
-        adv.c.fill_(bias)
+        adv.W.copy_(torch.as_tensor(weight, dtype=torch.float64).reshape(-1, 1).expand_as(adv.W))
+        adv.c.copy_(torch.as_tensor(bias, dtype=torch.float64).expand_as(adv.c))
     return adv
+
+
+def tightest_speed_adversary(
+    task,
+    objective: str = "J_u",
+    points: int = 64,
+    weights: tuple[float, ...] = (-10.0, -1.0, 0.0, 1.0, 10.0),
+    evaluations: int = 80,
+    horizon: int | None = None,
+) -> tuple[AffinePolicy, float]:
+    """The speed-only adversary whose fixed-adversary value is the smallest found: the
+    tightest weak-duality bound (``fixed_adversary_value``) this family gives.
+
+    Every member of the family bounds every agent's robust value against the affine
+    class, so the search can only tighten the bound, never make it invalid: the best of
+    the grid of per-component weights ``weights`` (bias 0), then Nelder-Mead over the
+    two weights and two biases from there, ``evaluations`` values at most, each at
+    ``points`` x ``points`` (the coarse grid makes the search cheap; evaluate the
+    adversary returned at finer grids for the bound itself).
+
+    Returns:
+        (the adversary, its fixed-adversary value at ``points``, mean over starts).
+    """
+    from scipy.optimize import minimize
+
+    def value(x) -> float:
+        adv = speed_adversary(task, weight=x[:2], bias=x[2:])
+        v = fixed_adversary_value(task, adv, objective, points, points, horizon=horizon)
+        return v.expected(task)
+
+    v, x = min((value(x), x) for x in [(w0, w1, 0.0, 0.0) for w0 in weights for w1 in weights])
+    steps = [max(1.0, abs(x[0]) / 2), max(1.0, abs(x[1]) / 2), 1.0, 1.0]  # the first simplex
+    simplex = [list(x)] + [
+        [xi + (h if i == j else 0.0) for j, xi in enumerate(x)] for i, h in enumerate(steps)
+    ]
+    fit = minimize(
+        value, x, method="Nelder-Mead", options={"maxfev": evaluations, "initial_simplex": simplex}
+    )
+    if fit.fun < v:
+        v, x = float(fit.fun), list(fit.x)
+    return speed_adversary(task, weight=list(x[:2]), bias=list(x[2:])), v
 
 
 def game_value(

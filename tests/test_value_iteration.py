@@ -22,6 +22,7 @@ from gp_rhc.value_iteration import (
     fixed_adversary_value,
     game_value,
     speed_adversary,
+    tightest_speed_adversary,
 )
 
 H = 3
@@ -139,3 +140,25 @@ def test_what_the_grid_cannot_represent_is_refused(task):
 )
 def test_the_verdict_reads_the_bracket(b, word):
     assert word in feasibility_verdict(b, game_u=20.0, upper_u=20.8)
+
+
+def test_a_speed_adversary_takes_one_weight_and_bias_per_component(task):
+    adv = speed_adversary(task, weight=[2.0, -3.0], bias=[0.5, 0.0])
+    s = torch.tensor([[1.0, 0.25], [-4.0, -1.0]], dtype=torch.float64)  # the angle is unused
+    want = torch.stack([torch.tanh(2.0 * s[:, 1] + 0.5), torch.tanh(-3.0 * s[:, 1])], -1)
+    torch.testing.assert_close(adv(s).detach(), want)
+
+
+def test_the_tightest_speed_adversary_beats_every_member_of_its_grid(task):
+    weights, horizon = (-1.0, 0.0, 1.0), 10
+    adv, v = tightest_speed_adversary(task, "J_u", 32, weights, 30, horizon=horizon)
+    again = fixed_adversary_value(task, adv, "J_u", 32, 32, horizon=horizon).expected(task)
+    assert again == pytest.approx(v, abs=1e-12)  # the value returned is the adversary's
+    grid = [
+        fixed_adversary_value(
+            task, speed_adversary(task, [w0, w1]), "J_u", 32, 32, horizon=horizon
+        ).expected(task)
+        for w0 in weights
+        for w1 in weights
+    ]
+    assert v < min(grid) - 0.01  # Nelder-Mead improved on the best member (1.479 < 1.499)
