@@ -71,19 +71,21 @@ def model_against_truth(algo, starts: int, seed: int = 11) -> dict:
     return row | {"agree": float((hits[0] == hits[1]).double().mean())}
 
 
-def over_starts(folder: Path, starts: int, seed: int = 11, algo=None) -> list[dict]:
+def over_starts(
+    folder: Path, starts: int, seed: int = 11, algo=None, with_next: bool = True
+) -> list[dict]:
     """Per episode of the run in ``folder``: the mean and standard error of the logged
     reward and cost of its played pair over ``starts`` true episodes, and the share of
-    them at the target, and a last row, "next", for the pair of ``algo`` (by default the
-    run's ``final_algorithm``, where it has one)."""
+    them at the target, and (``with_next``) a last row, "next", for the pair of ``algo``
+    (by default the run's ``final_algorithm``, where it has one)."""
     cfg = read_run_config(folder)
     task = make(cfg.task, **cfg.task_options)
     if not hasattr(task, "logged_reward"):
         raise ValueError(f"{folder}: task {cfg.task!r} has no logged reward and cost")
     records = read_records(folder, len(ledger_episodes(folder)), config_hash(cfg.to_dict()))
     pairs = [(r.episode, r.policy, r.adversary) for r in records]
-    algo = final_algorithm(folder) if algo is None else algo
-    if algo is not None:
+    algo = final_algorithm(folder) if algo is None and with_next else algo
+    if with_next and algo is not None:
         pairs.append(("next", algo.policy, algo.adversary))
     rows = []
     for episode, policy, adversary in pairs:

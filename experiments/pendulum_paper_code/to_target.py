@@ -1,0 +1,139 @@
+"""Transitions and wall time to the target: our paper-code Pendulum runs against the
+published ones.
+
+The target (issues 15 and 17) is the published plateau's reach: logged reward >= -100 with
+logged cost <= 60 (the budget), in the published code's units.
+
+- **Published runs** (``experiments/anchors/pendulum_rhc_ucrl_run{0,1,2}.csv``, one random
+  start an episode): the first episode at which the rolling mean over ``--window``
+  episodes meets the target, in true transitions (200 an episode), and their level over
+  the last 500 episodes. The files carry no times: the published code's wall time on this
+  machine is a separate measurement (docs/experiments/pendulum_paper_code.md).
+- **Our runs** (results folders): the first played pair whose mean over ``--starts``
+  random starts (``over_starts.py``, the like-for-like reading of a rolling mean) meets
+  the target, in true transitions (the warm-up's random play plus 200 an episode), and
+  the run's wall time to it (the ledger's ``seconds`` summed through that episode:
+  planning, the played episode and the ledger's evaluation; the warm-up's random play
+  takes well under a second). A run that never meets it reads "not reached", with the
+  transitions and seconds it did run.
+
+Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--window N]
+[--starts N]`` (the published rows alone without folders; a few seconds a run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import torch
+
+from gp_rhc.audit import ledger_episodes
+from gp_rhc.config import read_run_config
+from gp_rhc.envs import make
+
+try:  # run as a script, this folder is on the path
+    from over_starts import TARGET_COST, TARGET_REWARD, over_starts
+except ImportError:  # imported as experiments.pendulum_paper_code.to_target
+    from experiments.pendulum_paper_code.over_starts import TARGET_COST, TARGET_REWARD, over_starts
+
+ANCHORS = Path(__file__).resolve().parents[1] / "anchors"
+PUBLISHED = [ANCHORS / f"pendulum_rhc_ucrl_run{k}.csv" for k in range(3)]
+STEPS = 200  # transitions an episode (Pendulum-v1's time limit)
+
+
+def first_at_target(reward: torch.Tensor, cost: torch.Tensor, window: int) -> int | None:
+    """The number of episodes after which the rolling mean over the last ``window``
+    episodes first has reward >= -100 and cost <= 60, or None if it never does.
+
+    Args:
+        reward, cost: the logged reward and cost per episode [E], in order.
+        window: episodes per rolling mean (>= 1); no mean before ``window`` episodes.
+    """
+    if window < 1:
+        raise ValueError(f"`window` must be >= 1, got {window}")
+    if len(reward) < window:
+        return None
+    kernel = torch.ones(1, 1, window, dtype=torch.float64) / window
+    r, c = (torch.conv1d(x.double()[None, None], kernel)[0, 0] for x in (reward, cost))
+    hit = ((r >= TARGET_REWARD) & (c <= TARGET_COST)).nonzero()
+    return None if len(hit) == 0 else int(hit[0]) + window
+
+
+def published_rows(window: int) -> list[dict]:
+    """Per published run: episodes and transitions to the target, the last-500 level."""
+    rows = []
+    for path in PUBLISHED:
+        with path.open() as fh:
+            table = list(csv.DictReader(fh))
+        reward = torch.tensor([float(r["Reward"]) for r in table])
+        cost = torch.tensor([float(r["Cost"]) for r in table])
+        episodes = first_at_target(reward, cost, window)
+        rows.append(
+            {
+                "run": path.stem,
+                "episodes": episodes,
+                "transitions": None if episodes is None else STEPS * episodes,
+                "seconds": None,
+                "level": f"{float(reward[-500:].mean()):.0f} / {float(cost[-500:].mean()):.0f}",
+                "ran": f"{len(table)} episodes",
+            }
+        )
+    return rows
+
+
+def our_row(folder: Path, starts: int) -> dict:
+    """The first played pair of the run in ``folder`` whose mean over ``starts`` starts
+    meets the target: transitions and seconds to it (or what the run did run)."""
+    cfg = read_run_config(folder)
+    warmup = cfg.warmup_episodes * make(cfg.task, **cfg.task_options).horizon
+    seconds = [float(row["seconds"]) for row in ledger_episodes(folder)]
+    means = over_starts(folder, starts, with_next=False)
+    hit = next(
+        (
+            t
+            for t, row in enumerate(means)
+            if row["reward"] >= TARGET_REWARD and row["cost"] <= TARGET_COST
+        ),
+        None,
+    )
+    last = means[-1] if means else None
+    return {
+        "run": folder.name,
+        "episodes": None if hit is None else hit + 1,
+        "transitions": None if hit is None else warmup + STEPS * (hit + 1),
+        "seconds": None if hit is None else sum(seconds[: hit + 1]),
+        "level": "-" if last is None else f"{last['reward']:.0f} / {last['cost']:.0f} (last)",
+        "ran": f"{warmup + STEPS * len(seconds)} transitions, {sum(seconds):.0f} s",
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("folders", nargs="*", type=Path)
+    parser.add_argument("--window", type=int, default=20, help="published: rolling episodes")
+    parser.add_argument("--starts", type=int, default=200, help="ours: starts per pair")
+    args = parser.parse_args()
+    if args.window < 1:
+        parser.error(f"--window must be at least 1, got {args.window}")
+    if args.starts < 2:
+        parser.error(f"--starts must be at least 2, got {args.starts}")
+    for folder in args.folders:  # before any run is read
+        if not (folder / "episodes.csv").is_file():
+            parser.error(f"{folder} is not a results folder with episodes: no episodes.csv")
+    torch.set_num_threads(1)
+    rows = published_rows(args.window) + [our_row(f, args.starts) for f in args.folders]
+    print(f"Target: logged reward >= {TARGET_REWARD:g} with cost <= {TARGET_COST:g}")
+    print(f"(published: rolling mean of {args.window} episodes; ours: mean over each played")
+    print(f"pair's {args.starts} starts)\n")
+    print("| run | transitions to the target | wall time to it | level | ran |")
+    print("|---|---|---|---|---|")
+    for row in rows:
+        to = "not reached" if row["transitions"] is None else f"{row['transitions']:,}"
+        secs = "-" if row["seconds"] is None else f"{row['seconds']:.0f} s"
+        print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} |")
+
+
+if __name__ == "__main__":
+    main()

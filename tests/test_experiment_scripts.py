@@ -1,0 +1,38 @@
+"""The paper-code reading scripts against hand-solved cases and a plain loop."""
+
+import csv
+
+import pytest
+import torch
+
+from experiments.pendulum_paper_code.to_target import PUBLISHED, first_at_target, published_rows
+
+
+def test_the_rolling_mean_meets_the_target_where_solved_by_hand():
+    # Five episodes at -200, then -50: a window of 5 holding j episodes at -50 has mean
+    # -200 + 30 j >= -100 from j = 4 on, first after episode 5 + 4 = 9.
+    reward = torch.tensor([-200.0] * 5 + [-50.0] * 10)
+    assert first_at_target(reward, torch.full((15,), 10.0), 5) == 9
+    # The cost binds: costs 100 then 0 with a window of 2 reach a mean of 50 <= 60 when
+    # the first 0 enters, after episode 9.
+    cost = torch.tensor([100.0] * 8 + [0.0] * 7)
+    assert first_at_target(torch.full((15,), -50.0), cost, 2) == 9
+    assert first_at_target(torch.full((15,), -150.0), torch.zeros(15), 3) is None
+    assert first_at_target(reward[:4], torch.zeros(4), 5) is None  # no full window
+    with pytest.raises(ValueError, match="window"):
+        first_at_target(reward, reward, 0)
+
+
+def test_the_published_rows_agree_with_a_plain_loop():
+    window = 10
+    with PUBLISHED[1].open() as fh:
+        table = [(float(r["Reward"]), float(r["Cost"])) for r in csv.DictReader(fh)]
+    want = None
+    for end in range(window, len(table) + 1):
+        chunk = table[end - window : end]
+        if sum(r for r, _ in chunk) / window >= -100 and sum(c for _, c in chunk) / window <= 60:
+            want = end
+            break
+    assert want is not None
+    row = published_rows(window)[1]
+    assert row["episodes"] == want and row["transitions"] == 200 * want
