@@ -83,16 +83,28 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     """Solve a config's oracle and report its robust utility against b, before a long run.
 
-    Exit status 0 when b is feasible for the oracle, 1 when it is not.
+    Exit status 0 when b is feasible for the oracle, 1 when it is not (``--grid`` adds
+    value iteration's bracket on b and pi*'s distance to the game value; it does not
+    change the status: a b that some found policy meets is feasible).
     """
     import time
 
     from gp_rhc.config import load_config
     from gp_rhc.runner import oracle_summary, solve_oracle
+    from gp_rhc.validation import require_int
+    from gp_rhc.value_iteration import check_pendulum
 
     cfg = load_config(args.config, seed=args.seed)
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
+    if args.grid:  # refused before the oracle's solve, not after it
+        grid_task = deterministic(task, cfg)
+        try:
+            check_pendulum(grid_task)
+            require_int("--grid", args.grid, minimum=8)
+        except ValueError as err:
+            print(f"gp-rhc check --grid: {err}", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
     s = oracle_summary(solve_oracle(task, cfg, b))
     print(
@@ -118,7 +130,34 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"  the constraint {verdict}: pi*'s robust reward is {100 * gap:.1f}% below the best "
         f"unconstrained candidate's ({s['unconstrained_robust_reward']:.4g})"
     )
+    if args.grid:
+        ground_truth(grid_task, b, args.grid, s)
     return 0 if s["oracle_feasible"] else 1
+
+
+def deterministic(task, cfg):
+    """The task with its process noise off (value iteration needs deterministic f)."""
+    if cfg.task == "pendulum" and task.noise_std:
+        return make(cfg.task, **{**cfg.task_options, "noise_std": 0.0})
+    return task
+
+
+def ground_truth(task, b: float, points: int, s: dict) -> None:
+    """Print what value iteration says about b and pi* (``check --grid``)."""
+    from gp_rhc.value_iteration import feasibility_bracket
+
+    v = feasibility_bracket(task, b, points)
+    print(
+        f"  value iteration ({points} x {points} grid, noise off, all Markov policies): game "
+        f"value J_u {v['game_J_u']:.4g}, J_r {v['game_J_r']:.4g}; speed-only adversary "
+        f"bound J_u {v['bound_J_u']:.4g}, J_r {v['bound_J_r']:.4g}"
+    )
+    print(f"  {v['verdict']}")
+    gap = v["game_J_r"] - s["oracle_robust_reward"]
+    print(
+        f"  game value of J_r - pi*'s robust reward: {gap:+.4g} (the game value: what some "
+        "agent of any class attains against every adversary)"
+    )
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -226,6 +265,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("config", type=Path, help="TOML run configuration")
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    p.add_argument(
+        "--grid",
+        type=int,
+        default=0,
+        help="Pendulum tasks: also bracket b by value iteration on a GRID x GRID grid "
+        "(128: seconds for H = 20, minutes for H = 200); 0 off",
+    )
     p = command(
         "sweep", "run a grid of configs (seeds x algorithms x tasks x lam), audit, plot", cmd_sweep
     )

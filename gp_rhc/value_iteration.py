@@ -311,3 +311,24 @@ def feasibility_verdict(b: float, game_u: float, upper_u: float) -> str:
         f"b = {b:g} is infeasible against an unrestricted adversary (game value "
         f"{game_u:.1f}); against the affine class it is open (upper bound {upper_u:.1f})"
     )
+
+
+def feasibility_bracket(task, b: float, points: int = 128) -> dict:
+    """The game value and the tightest speed-only bound of J_u and J_r at ``points`` x
+    ``points`` (means over the start distribution), and the verdict on b.
+
+    One grid, so the values are estimates whose discretisation error is not measured
+    here (``experiments/feasibility.py`` refines the grid); the bound's adversary is
+    searched at ``points // 2`` (`tightest_speed_adversary`).
+
+    Returns:
+        {"game_J_u", "bound_J_u", "game_J_r", "bound_J_r", "verdict"}.
+    """
+    points = require_int("points", points, minimum=8)
+    out = {}
+    for objective in OBJECTIVES:
+        game = game_value(task, objective, points, points).expected(task)
+        adversary, _ = tightest_speed_adversary(task, objective, points // 2)
+        bound = fixed_adversary_value(task, adversary, objective, points, points)
+        out |= {f"game_{objective}": game, f"bound_{objective}": bound.expected(task)}
+    return out | {"verdict": feasibility_verdict(b, out["game_J_u"], out["bound_J_u"])}

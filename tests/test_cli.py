@@ -1,4 +1,5 @@
 import csv
+from pathlib import Path
 
 from gp_rhc.cli import main
 from gp_rhc.envs import TASKS
@@ -85,3 +86,41 @@ def test_every_command_runs_on_the_threads_it_is_given(capsys):
         assert "--threads must be >= 1, got 0" in capsys.readouterr().err
     finally:
         torch.set_num_threads(before)
+
+
+PENDULUM = """task = "pendulum"
+algorithm = "rhc_ucrl"
+episodes = 1
+b = {b}
+[task_options]
+horizon = 10
+s0 = [0.0, 0.0]
+[ledger]
+eval_particles = 2
+br_iters = 2
+br_restarts = 1
+oracle_iters = 2
+oracle_restarts = 1
+"""
+
+
+def test_check_grid_brackets_b_by_value_iteration(tmp_path, capsys):
+    """u = sigmoid((cos th - 0.7) / 0.05) <= sigmoid(6) < 0.998 a step, so J_u < 9.98 and
+    b = H = 10 is infeasible in every agent class; b = 0 is feasible against every
+    adversary. Bad --grid values are refused before the oracle's solve."""
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(PENDULUM.format(b=10.0))
+    assert main(["check", str(cfg), "--grid", "16"]) == 1
+    out = capsys.readouterr().out
+    assert "value iteration (16 x 16 grid" in out
+    assert "b = 10 is infeasible in every agent class" in out
+    cfg.write_text(PENDULUM.format(b=0.0))
+    assert main(["check", str(cfg), "--grid", "16"]) == 0
+    assert "b = 0 is feasible against every adversary" in capsys.readouterr().out
+    assert main(["check", str(cfg), "--grid", "4"]) == 2
+    err = capsys.readouterr()
+    assert "--grid" in err.err and "pi*" not in err.out  # refused before the solve
+    tiny = tmp_path / "tiny.toml"
+    tiny.write_text((Path(__file__).parent / "fixtures" / "tiny.toml").read_text())
+    assert main(["check", str(tiny), "--grid", "16"]) == 2
+    assert "two-dimensional Pendulum" in capsys.readouterr().err
