@@ -29,9 +29,10 @@ sigmoid utility the ledger scores; also the indicator of the logged cost) and
 ``pendulum`` (experiment 2a: 20 steps from upright, b = 14; its process noise, std
 0.005, is off here).
 
-Run: ``python experiments/feasibility.py EXPERIMENT [--quick]`` (``pendulum_paper_code``
-about 40 minutes on one core, ``pendulum`` about 10; ``--quick``: the two smallest
-grids, a minute or two).
+Run: ``python experiments/feasibility.py EXPERIMENT [--quick] [--bounds-only]``
+(``pendulum_paper_code`` about 40 minutes on one core, ``pendulum`` about 10;
+``--quick``: the two smallest grids, a minute or two; ``--bounds-only``: the
+fixed-adversary rows alone, minutes).
 """
 
 from __future__ import annotations
@@ -63,11 +64,11 @@ def timed(fn, *args, **kw):
     return out, time.perf_counter() - t0
 
 
-def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int):
+def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int, game=True):
     """(value, utility, grid, mean over starts, seconds) per objective, kind and grid."""
     out = []
     for objective in objectives:
-        for points in grids:
+        for points in grids if game else []:
             v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
             out.append((f"game, {objective}", label, points, v.expected(task), s))
         (tight, _), search = timed(tightest_speed_adversary, task, objective, grids[0] // 2)
@@ -82,21 +83,23 @@ def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels
     return out
 
 
-def main(name: str, quick: bool, levels: int) -> None:
+def main(name: str, quick: bool, levels: int, game: bool = True) -> None:
     torch.set_num_threads(1)
     options, b, finest_J_r = EXPERIMENTS[name]
     grids = [64, 128] if quick else [128, 256, 512]
     task = make("pendulum", **options)
-    table = rows(task, "as the ledger scores", grids, ("J_u",), levels)
-    table += rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels)
+    table = rows(task, "as the ledger scores", grids, ("J_u",), levels, game)
+    table += rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels, game)
     if options.get("smooth_cost"):
         logged = make("pendulum", **{**options, "smooth_cost": False})
-        table += rows(logged, "indicator (logged cost)", grids[:-1], ("J_u",), levels)
+        table += rows(logged, "indicator (logged cost)", grids[:-1], ("J_u",), levels, game)
     print(f"{name}: mean over the start distribution, b = {b:g}, {levels} push levels\n")
     print("| value | utility | grid (angle x speed) | mean over starts | seconds |")
     print("|---|---|---|---|---|")
     for value, utility, points, mean, seconds in table:
         print(f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |")
+    if not game:
+        return
     finest = [row for row in table if row[2] == grids[-1] and row[1] == table[0][1]]
     game = next(mean for value, _, _, mean, _ in finest if value == "game, J_u")
     bound = min(
@@ -110,5 +113,11 @@ if __name__ == "__main__":
     parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
     parser.add_argument("--quick", action="store_true", help="the two smallest grids only")
     parser.add_argument("--levels", type=int, default=3, help="push levels per component")
+    parser.add_argument(
+        "--bounds-only",
+        action="store_true",
+        help="the fixed-adversary rows alone, no game values (they take most of the time) "
+        "and no verdict",
+    )
     args = parser.parse_args()
-    main(args.experiment, args.quick, args.levels)
+    main(args.experiment, args.quick, args.levels, game=not args.bounds_only)
