@@ -1,11 +1,17 @@
 """The paper-code reading scripts against hand-solved cases and a plain loop."""
 
 import csv
+import os
 
 import pytest
 import torch
 
-from experiments.pendulum_paper_code.to_target import PUBLISHED, first_at_target, published_rows
+from experiments.pendulum_paper_code.to_target import (
+    PUBLISHED,
+    first_at_target,
+    published_rows,
+    ready_seconds,
+)
 
 
 def test_the_rolling_mean_meets_the_target_where_solved_by_hand():
@@ -36,3 +42,18 @@ def test_the_published_rows_agree_with_a_plain_loop():
     assert want is not None
     row = published_rows(window)[1]
     assert row["episodes"] == want and row["transitions"] == 200 * want
+
+
+def test_each_pair_is_ready_when_its_episode_starts(tmp_path):
+    """The run starts at 1000 s; the warm-up's plan ends at 1300, episode 1 (50 s of play
+    and the next plan) at 1350, episode 2 (40 s) at 1390: pairs 1 and 2 were ready 300
+    and 350 s into the run."""
+    (tmp_path / "played").mkdir()
+    (tmp_path / "config.json").write_text("{}")
+    (tmp_path / "episodes.csv").write_text("episode,seconds\n1,50\n2,40\n")
+    os.utime(tmp_path / "config.json", (1000, 1000))
+    for t, end in ((1, 1350), (2, 1390)):
+        path = tmp_path / "played" / f"episode_{t:04d}.json"
+        path.write_text("{}")
+        os.utime(path, (end, end))
+    assert ready_seconds(tmp_path, 2) == pytest.approx([300.0, 350.0])

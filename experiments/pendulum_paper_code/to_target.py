@@ -11,11 +11,11 @@ logged cost <= 60 (the budget), in the published code's units.
   machine is a separate measurement (docs/experiments/pendulum_paper_code.md).
 - **Our runs** (results folders): the first played pair whose mean over ``--starts``
   random starts (``over_starts.py``, the like-for-like reading of a rolling mean) meets
-  the target, in true transitions (the warm-up's random play plus 200 an episode), and
-  the run's wall time to it (the ledger's ``seconds`` summed through that episode:
-  planning, the played episode and the ledger's evaluation; the warm-up's random play
-  takes well under a second). A run that never meets it reads "not reached", with the
-  transitions and seconds it did run.
+  the target, in true transitions by the end of its episode (the warm-up's random play
+  plus 200 an episode), and the run's wall time until that pair was planned
+  (``ready_seconds``: from the run's start, the warm-up's first plan and every
+  episode's evaluation by the ledger included). A run that never meets it reads "not
+  reached", with the transitions and seconds it did run.
 
 Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--window N]
 [--starts N]`` (the published rows alone without folders; a few seconds a run).
@@ -83,13 +83,30 @@ def published_rows(window: int) -> list[dict]:
     return rows
 
 
+def ready_seconds(folder: Path, episodes: int) -> list[float]:
+    """Seconds from the run's start until the pair of each episode 1..``episodes`` was
+    planned (the warm-up's first plan included), from the folder's file times:
+    ``config.json`` is written as the run starts, ``played/episode_T.json`` as episode T
+    ends, and the ledger's ``seconds`` of episode T span its play, its evaluation and the
+    planning of the next pair, so pair T was ready at the record's time minus them. A run
+    resumed after a stop counts the stop too."""
+    rows = ledger_episodes(folder)
+    start = (folder / "config.json").stat().st_mtime
+    out = []
+    for t in range(1, episodes + 1):
+        end = (folder / "played" / f"episode_{t:04d}.json").stat().st_mtime
+        out.append(end - float(rows[t]["seconds"]) - start)
+    return out
+
+
 def our_row(folder: Path, starts: int) -> dict:
     """The first played pair of the run in ``folder`` whose mean over ``starts`` starts
-    meets the target: transitions and seconds to it (or what the run did run)."""
+    meets the target: transitions by the end of its episode, and the run's wall time until
+    it was planned (or what the run did run)."""
     cfg = read_run_config(folder)
     warmup = cfg.warmup_episodes * make(cfg.task, **cfg.task_options).horizon
-    seconds = [float(row["seconds"]) for row in ledger_episodes(folder)]
     means = over_starts(folder, starts, with_next=False)
+    ready = ready_seconds(folder, len(means))
     hit = next(
         (
             t
@@ -99,13 +116,15 @@ def our_row(folder: Path, starts: int) -> dict:
         None,
     )
     last = means[-1] if means else None
+    ran = max(p.stat().st_mtime for p in (folder / "played").iterdir())
     return {
         "run": folder.name,
         "episodes": None if hit is None else hit + 1,
         "transitions": None if hit is None else warmup + STEPS * (hit + 1),
-        "seconds": None if hit is None else sum(seconds[: hit + 1]),
+        "seconds": None if hit is None else ready[hit],
         "level": "-" if last is None else f"{last['reward']:.0f} / {last['cost']:.0f} (last)",
-        "ran": f"{warmup + STEPS * len(seconds)} transitions, {sum(seconds):.0f} s",
+        "ran": f"{warmup + STEPS * len(means)} transitions, "
+        f"{ran - (folder / 'config.json').stat().st_mtime:.0f} s",
     }
 
 
