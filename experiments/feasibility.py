@@ -64,7 +64,9 @@ def timed(fn, *args, **kw):
     return out, time.perf_counter() - t0
 
 
-def rows(task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int, game=True):
+def rows(
+    task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int, game: bool = True
+):
     """(value, utility, grid, mean over starts, seconds) per objective, kind and grid."""
     out = []
     for objective in objectives:
@@ -101,11 +103,11 @@ def main(name: str, quick: bool, levels: int, game: bool = True) -> None:
     if not game:
         return
     finest = [row for row in table if row[2] == grids[-1] and row[1] == table[0][1]]
-    game = next(mean for value, _, _, mean, _ in finest if value == "game, J_u")
+    game_u = next(mean for value, _, _, mean, _ in finest if value == "game, J_u")
     bound = min(
         mean for value, _, _, mean, _ in finest if value.endswith("J_u") and "game" not in value
     )
-    print("\n" + feasibility_verdict(b, game, bound))
+    print("\n" + feasibility_verdict(b, game_u, bound))
 
 
 if __name__ == "__main__":

@@ -203,7 +203,7 @@ def tightest_speed_adversary(
         v = fixed_adversary_value(task, adv, objective, points, points, horizon=horizon)
         return v.expected(task)
 
-    v, x = min((value(x), x) for x in [(w0, w1, 0.0, 0.0) for w0 in weights for w1 in weights])
+    _, x = min((value(x), x) for x in [(w0, w1, 0.0, 0.0) for w0 in weights for w1 in weights])
     steps = [max(1.0, abs(x[0]) / 2), max(1.0, abs(x[1]) / 2), 1.0, 1.0]  # the first simplex
     simplex = [list(x)] + [
         [xi + (h if i == j else 0.0) for j, xi in enumerate(x)] for i, h in enumerate(steps)
@@ -211,9 +211,8 @@ def tightest_speed_adversary(
     fit = minimize(
         value, x, method="Nelder-Mead", options={"maxfev": evaluations, "initial_simplex": simplex}
     )
-    if fit.fun < v:
-        v, x = float(fit.fun), list(fit.x)
-    return speed_adversary(task, weight=list(x[:2]), bias=list(x[2:])), v
+    x = list(fit.x)  # the best vertex seen, the grid's best among them
+    return speed_adversary(task, weight=x[:2], bias=x[2:]), float(fit.fun)
 
 
 def game_value(
