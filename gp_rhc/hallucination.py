@@ -121,6 +121,35 @@ def true_J(task, policy, adversary, noise: CommonNoise) -> tuple[Estimate, Estim
     return Estimate.of(J_r), Estimate.of(J_u)
 
 
+@dataclass
+class HalfSplit:
+    """How the two halves of [`J_pair`][gp_rhc.hallucination.HallucinatedModel.J_pair]'s
+    rollout depend on the players, for one backward pass of J_r + J_u instead of one per
+    objective (``solvers.play_round``).
+
+    Half 0 gives J_r (with eta_r), half 1 J_u (with eta_u). A player acting on both
+    halves (the agent, the adversary) is called through ``views[id(policy)] = (policy,
+    theta)``, theta [2, P] its flat parameters repeated per half, so d(J_r + J_u)/d theta
+    holds dJ_r/d theta in row 0 and dJ_u/d theta in row 1. A player acting on one half
+    only (an eta) is listed in ``halves[id(policy)]`` (0 or 1): its gradient of J_r + J_u
+    is that of its half's objective, and the other's is zero.
+    """
+
+    views: dict = field(default_factory=dict)
+    halves: dict = field(default_factory=dict)
+
+    def view(self, policy):
+        """``policy`` as a callable on both halves' inputs [2, ..., d] through its per-half
+        parameter view (recorded in ``views``), or ``policy`` itself where it is not
+        vectorised or has no parameter that needs a gradient."""
+        params = list(policy.parameters())
+        if not hasattr(policy, "evaluate") or not any(p.requires_grad for p in params):
+            return policy
+        theta = policy.flat().expand(2, -1)
+        self.views[id(policy)] = (policy, theta)
+        return lambda x: policy.evaluate(theta, x)
+
+
 class HallucinatedModel:
     """ftilde(z) = s + mu_{t-1}(z) + beta_t eta(z) sigma_{t-1}(z) (eqn:opt_def / eqn:pes_def).
 
@@ -169,12 +198,22 @@ class HallucinatedModel:
         J_r, J_u = self._timed_rollout(policy, adversary, eta, self.noise)
         return Estimate.of(J_r), Estimate.of(J_u)
 
-    def J_pair(self, policy, adversary, eta_r, eta_u) -> tuple[Estimate, Estimate]:
+    def J_pair(
+        self, policy, adversary, eta_r, eta_u, split: HalfSplit | None = None
+    ) -> tuple[Estimate, Estimate]:
         """(J_r with eta_r, J_u with eta_u): two hallucinated models, one batched rollout.
 
         The two rollouts share the common noise and every posterior call, so the cost of
-        reading the GP's factor is paid once per step for both.
+        reading the GP's factor is paid once per step for both. With ``split`` (an empty
+        [`HalfSplit`][gp_rhc.hallucination.HalfSplit], filled here while gradients are
+        recorded) the vectorised players of both halves act through per-half views of
+        their parameters, so one backward pass of J_r + J_u gives every player's gradient
+        of J_r and of J_u apart.
         """
+        if split is not None and torch.is_grad_enabled():
+            policy, adversary = split.view(policy), split.view(adversary)
+            if eta_r is not eta_u:
+                split.halves.update({id(eta_r): 0, id(eta_u): 1})
 
         def eta(z: torch.Tensor) -> torch.Tensor:  # z [2, n, d]: half 0 for eta_r, 1 for eta_u
             return torch.stack([eta_r(z[0]), eta_u(z[1])])

@@ -54,20 +54,32 @@ class BoxPolicy(nn.Module):
 
     def vector(self) -> torch.Tensor:
         """All parameters as one flat vector (a copy)."""
-        return torch.cat([p.detach().reshape(-1) for p in self.parameters()])
+        return self.flat().detach()
 
-    def set_vector(self, v: torch.Tensor) -> None:
-        """Load parameters from a flat vector laid out as
-        [`vector`][gp_rhc.policies.BoxPolicy.vector]."""
+    def flat(self) -> torch.Tensor:
+        """All parameters as one flat vector [P], differentiable in them (the layout of
+        [`vector`][gp_rhc.policies.BoxPolicy.vector])."""
+        return torch.cat([p.reshape(-1) for p in self.parameters()])
+
+    def unflatten(self, v: torch.Tensor) -> list[torch.Tensor]:
+        """A flat vector [P] (the layout of [`vector`][gp_rhc.policies.BoxPolicy.vector])
+        cut into tensors shaped as the parameters, in their order."""
         v = torch.as_tensor(v, dtype=torch.float64).reshape(-1)
         total = sum(p.numel() for p in self.parameters())
         if v.numel() != total:
             raise ValueError(f"parameter vector must have {total} entries, got {v.numel()}")
-        offset = 0
+        parts, offset = [], 0
+        for p in self.parameters():
+            parts.append(v[offset : offset + p.numel()].reshape(p.shape))
+            offset += p.numel()
+        return parts
+
+    def set_vector(self, v: torch.Tensor) -> None:
+        """Load parameters from a flat vector laid out as
+        [`vector`][gp_rhc.policies.BoxPolicy.vector]."""
         with torch.no_grad():
-            for p in self.parameters():
-                p.copy_(v[offset : offset + p.numel()].reshape(p.shape))
-                offset += p.numel()
+            for p, part in zip(self.parameters(), self.unflatten(v), strict=True):
+                p.copy_(part)
 
     def randomize(self, generator: torch.Generator, scale: float = 0.5) -> BoxPolicy:
         """Re-draw every parameter from N(0, scale^2) (a restart); returns self."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from gp_rhc.hallucination import CommonNoise, Estimate, HallucinatedModel
+from gp_rhc.hallucination import CommonNoise, Estimate, HalfSplit, HallucinatedModel
 from gp_rhc.policies import BoxPolicy
 from gp_rhc.validation import require_float, require_int
 
@@ -71,6 +71,7 @@ Objectives = Callable[[], dict[str, torch.Tensor]]
 
 
 LINEAR = "linear"  # vals[LINEAR] = {name: {base: weight}}: objectives that are sums of others
+SPLIT = "split"  # vals[SPLIT] = HalfSplit: J_r and J_u from the two halves of one rollout
 
 
 def play_round(players: list[Player], vals: dict) -> None:
@@ -86,11 +87,13 @@ def play_round(players: list[Player], vals: dict) -> None:
     for pl in players:
         for base in linear.get(pl.objective, {pl.objective: 1.0}):
             needs.setdefault(base, {}).update({id(p): p for p in pl.policy.parameters()})
-    base_grads: dict[str, dict] = {}
-    for base, by_id in needs.items():
-        params = list(by_id.values())
-        g = torch.autograd.grad(vals[base], params, retain_graph=True, allow_unused=True)
-        base_grads[base] = {id(p): gi for p, gi in zip(params, g, strict=True)}
+    base_grads = _split_gradients(players, needs, vals)
+    if base_grads is None:  # one backward pass per base objective
+        base_grads = {}
+        for base, by_id in needs.items():
+            params = list(by_id.values())
+            g = torch.autograd.grad(vals[base], params, retain_graph=True, allow_unused=True)
+            base_grads[base] = {id(p): gi for p, gi in zip(params, g, strict=True)}
     grads = []
     for pl in players:
         weights = linear.get(pl.objective, {pl.objective: 1.0})
@@ -108,6 +111,39 @@ def play_round(players: list[Player], vals: dict) -> None:
             p.grad = gi
         torch.nn.utils.clip_grad_norm_(list(pl.policy.parameters()), pl.clip)
         pl.optimizer.step()
+
+
+def _split_gradients(players: list[Player], needs: dict, vals: dict) -> dict | None:
+    """Each base objective's gradient {base: {id(param): grad}} from one backward pass of
+    J_r + J_u, where ``vals[SPLIT]`` (a [`HalfSplit`][gp_rhc.hallucination.HalfSplit])
+    says how the rollout's halves depend on every player; None where it does not (a
+    player neither viewed nor on one half, a base other than J_r and J_u), and the
+    caller then takes one pass per base."""
+    split, bases = vals.get(SPLIT), ("J_r", "J_u")
+    if split is None or sorted(needs) != sorted(bases):
+        return None
+    viewed, own = {}, []  # viewed: id(policy) -> (policy, theta); own: (param, its half)
+    for pl in players:
+        key = id(pl.policy)
+        if key in split.views:
+            viewed[key] = split.views[key]
+        elif key in split.halves:
+            own += [(p, split.halves[key]) for p in pl.policy.parameters()]
+        else:
+            return None
+    inputs = [theta for _, theta in viewed.values()] + [p for p, _ in own]
+    total = vals["J_r"] + vals["J_u"]
+    grads = torch.autograd.grad(total, inputs, retain_graph=True, allow_unused=True)
+    out: dict[str, dict] = {base: {} for base in bases}
+    for (policy, _), g in zip(viewed.values(), grads, strict=False):
+        params = list(policy.parameters())
+        for k, base in enumerate(bases):
+            parts = policy.unflatten(g[k]) if g is not None else [None] * len(params)
+            out[base].update({id(p): gp for p, gp in zip(params, parts, strict=True)})
+    for (p, half), g in zip(own, grads[len(viewed) :], strict=True):
+        out[bases[half]][id(p)] = g
+        out[bases[1 - half]][id(p)] = None  # the other half does not read this player
+    return out
 
 
 def gradient_play(
@@ -262,27 +298,37 @@ def line10(
 def _evaluator(
     hm: HallucinatedModel, policy, adversary, etas: dict, program: Program
 ) -> Callable[[], dict[str, Estimate]]:
-    """Estimates J_r (with eta_r), J_u (with eta_u) and the program's objective L."""
+    """Estimates J_r (with eta_r), J_u (with eta_u) and the program's objective L; with
+    separate etas, ``evaluate(split)`` fills a [`HalfSplit`][gp_rhc.hallucination.HalfSplit]
+    for one backward pass of both."""
 
-    def evaluate() -> dict[str, Estimate]:
+    def evaluate(split: HalfSplit | None = None) -> dict[str, Estimate]:
         if program.joint:
             J_r, J_u = hm.J(policy, adversary, etas["eta"])
         else:
-            J_r, J_u = hm.J_pair(policy, adversary, etas["eta_r"], etas["eta_u"])
+            J_r, J_u = hm.J_pair(policy, adversary, etas["eta_r"], etas["eta_u"], split)
         L = program.combine(J_r.value, J_u.value)
         return {"J_r": J_r, "J_u": J_u, "L": Estimate(L, math.nan)}
 
     return evaluate
 
 
-def _as_objectives(evaluate: Callable[[], dict[str, Estimate]], program: Program) -> Objectives:
+def _as_objectives(
+    evaluate: Callable[..., dict[str, Estimate]], program: Program, halves: bool = True
+) -> Objectives:
     """Values for gradient play; with separate etas L is declared J_r + w J_u (rectified:
     w = lam where the constraint is violated, else 0; Lagrangian: w = nu), so its gradient
-    needs no pass of its own."""
+    needs no pass of its own; with ``halves`` the rollout's
+    [`HalfSplit`][gp_rhc.hallucination.HalfSplit] is declared too, so that J_r and J_u
+    share one pass (false: one pass each, the path ``benchmarks/solvers.py`` compares
+    with)."""
 
     def objectives() -> dict:
-        est = evaluate()
+        split = None if program.joint or not halves else HalfSplit()
+        est = evaluate(split) if split else evaluate()
         vals = {k: v.value for k, v in est.items()}
+        if split:
+            vals[SPLIT] = split
         if not program.joint:
             violated = float(program.b - vals["J_u"].detach()) > 0
             w = program.lam if program.objective == "lagrangian" or violated else 0.0
@@ -347,6 +393,18 @@ def solve_line10(
     return solve(line10(lam, b, objective, eta_mode), hm, policy, adversary, etas, **kw)
 
 
+def players_of(program: Program, policy, adversary, etas: dict, lr: float) -> list[Player]:
+    """The players of ``program``: pi ascending L (line 9), pibar descending it (unless
+    held), and each eta following its own objective in the program's sense."""
+    players = [Player("adversary", adversary, "L", -1, lr)] if program.adversary_moves else []
+    if program.line == 9:
+        players.insert(0, Player("policy", policy, "L", +1, lr))
+    players += [
+        Player(k, e, program.eta_objective(k), program.eta_sign, lr) for k, e in etas.items()
+    ]
+    return players
+
+
 def solve(
     program: Program,
     hm: HallucinatedModel,
@@ -394,12 +452,7 @@ def solve(
             for m in movers:
                 m.randomize(gen)
         evaluate = _evaluator(hm, pi, adv, et, program)
-        players = [Player("adversary", adv, "L", -1, lr)] if program.adversary_moves else []
-        if program.line == 9:
-            players.insert(0, Player("policy", pi, "L", +1, lr))
-        players += [
-            Player(k, e, program.eta_objective(k), program.eta_sign, lr) for k, e in et.items()
-        ]
+        players = players_of(program, pi, adv, et, lr)
         objectives = _as_objectives(evaluate, program)
         result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters, tol, window)
         runs.append((result, (pi, adv, et)))

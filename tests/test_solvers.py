@@ -264,3 +264,48 @@ def test_floor_etas_resets_exactly_the_etas_that_do_worse_than_the_mean_model(se
                 else:
                     assert torch.equal(moved[k].vector(), etas[k].vector())
     assert outcomes == {(9, True), (9, False), (10, True), (10, False)}
+
+
+@pytest.mark.parametrize("line", [9, 10])
+@pytest.mark.parametrize("kind", ["affine", "rbf"])
+def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
+    """J_r and J_u come from the two halves of one rollout; one pass of J_r + J_u through
+    per-half parameter views must give every player's gradient of J_r and of J_u as one
+    autograd pass per objective through the policies' own parameters does (the
+    reference), for the agent, the adversary and both etas."""
+    from gp_rhc.solvers import (
+        _as_objectives,
+        _evaluator,
+        _split_gradients,
+        line9,
+        line10,
+        players_of,
+    )
+
+    task = make("pendulum", variant="paper_code", smooth_cost=True, horizon=20, b=14.0)
+    hm = hallucinated(task, n_data=60, beta=1.0, n=4)
+    g = torch.Generator().manual_seed(5)
+    pi = agent_policy(task, kind).randomize(g, 0.3)
+    adv, (eta_r, eta_u) = adversary_policy(task).randomize(g), (eta_policy(task) for _ in "ru")
+    eta_r.randomize(g, 0.3), eta_u.randomize(g, 0.3)
+    etas = {"eta_r": eta_r, "eta_u": eta_u}
+    program = (line9 if line == 9 else line10)(50.0, 14.0)  # violated: w = lam
+    players = players_of(program, pi, adv, etas, 0.05)  # as `solve` plays them
+    evaluate = _evaluator(hm, pi, adv, etas, program)
+    vals = _as_objectives(evaluate, program)()
+    needs = {"J_r": {}, "J_u": {}}
+    split = _split_gradients(players, needs, vals)
+    assert split is not None  # the split is taken, not the per-objective fallback
+    reference = _as_objectives(evaluate, program, halves=False)()
+    for pl in players:
+        params = list(pl.policy.parameters())
+        for base in ("J_r", "J_u"):
+            want = torch.autograd.grad(
+                reference[base], params, retain_graph=True, allow_unused=True
+            )
+            for p, w in zip(params, want, strict=True):
+                got = split[base][id(p)]
+                w = torch.zeros_like(p) if w is None else w
+                got = torch.zeros_like(p) if got is None else got
+                assert torch.allclose(got, w, rtol=1e-9, atol=1e-12), (pl.name, base)
+    assert any(split["J_u"][id(p)].abs().max() > 0 for p in adv.parameters())
