@@ -267,12 +267,13 @@ def test_floor_etas_resets_exactly_the_etas_that_do_worse_than_the_mean_model(se
 
 
 @pytest.mark.parametrize("line", [9, 10])
-@pytest.mark.parametrize("kind", ["affine", "rbf"])
+@pytest.mark.parametrize("kind", ["affine", "rbf", "mlp"])
 def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
     """J_r and J_u come from the two halves of one rollout; one pass of J_r + J_u through
     per-half parameter views must give every player's gradient of J_r and of J_u as one
     autograd pass per objective through the policies' own parameters does (the
-    reference), for the agent, the adversary and both etas."""
+    reference), for the agent, the adversary and both etas. An MLP agent (no vectorised
+    form, so no view) on line 9 must make play_round fall back to one pass each."""
     from gp_rhc.solvers import (
         _as_objectives,
         _evaluator,
@@ -295,6 +296,9 @@ def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
     vals = _as_objectives(evaluate, program)()
     needs = {"J_r": {}, "J_u": {}}
     split = _split_gradients(players, needs, vals)
+    if kind == "mlp" and line == 9:  # a player on both halves without a view: fall back
+        assert split is None
+        return
     assert split is not None  # the split is taken, not the per-objective fallback
     reference = _as_objectives(evaluate, program, halves=False)()
     for pl in players:
