@@ -57,3 +57,30 @@ def test_each_pair_is_ready_when_its_episode_starts(tmp_path):
         path.write_text("{}")
         os.utime(path, (end, end))
     assert ready_seconds(tmp_path, 2) == pytest.approx([300.0, 350.0])
+
+
+def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_path):
+    """A planted run of CartPole (H = 50) with robust J_r 10 for 4 episodes, then 20, 22,
+    20, 22 (hand-solved: the last 2 average 21, the 2 before 21, change 0), and one whose
+    last 2 average 25 against 21 before: change 4 > 0.05 H = 2.5."""
+    import json
+
+    from experiments.plateau import run_change, windows
+    from gp_rhc.config import config_dict, load_config
+
+    assert windows([1.0, 2.0, 3.0, 5.0], 2) == (1.5, 4.0)
+    with pytest.raises(ValueError, match="window"):
+        windows([1.0, 2.0, 3.0], 2)
+    cfg = config_dict(load_config("experiments/cartpole/run.toml"))
+    for name, tail in (("flat", [20.0, 22.0, 20.0, 22.0]), ("moving", [20.0, 22.0, 24.0, 26.0])):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps(cfg))
+        lines = ["episode,robust_J_r,robust_violation,robust_J_u"]
+        for t, value in enumerate([10.0] * 4 + tail, 1):
+            lines.append(f"{t},{value},{47.0 - value},{value}")
+        (run / "episodes.csv").write_text("\n".join(lines) + "\n")
+    flat, moving = (run_change(tmp_path / name, 2, 0.05) for name in ("flat", "moving"))
+    assert flat.plateaued and (flat.before, flat.last) == (21.0, 21.0)
+    assert not moving.plateaued and (moving.before, moving.last) == (21.0, 25.0)
+    assert moving.violation_last == 22.0 and moving.utility_last == 25.0
