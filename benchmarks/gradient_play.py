@@ -30,7 +30,7 @@ from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.models import ExactGPModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
-from gp_rhc.solvers import _as_objectives, _evaluator, gradient_play, line9, line10, players_of
+from gp_rhc.solvers import evaluator, gradient_play, line9, line10, objectives_of, players_of
 
 
 def play(hm, program, players0, iters: int, halves: bool) -> tuple[float, list[torch.Tensor]]:
@@ -38,7 +38,7 @@ def play(hm, program, players0, iters: int, halves: bool) -> tuple[float, list[t
     (pi, adversary, etas), and the final parameters."""
     pi, adv, etas = copy.deepcopy(players0)
     players = players_of(program, pi, adv, etas, 0.05)
-    objectives = _as_objectives(_evaluator(hm, pi, adv, etas, program), program, halves)
+    objectives = objectives_of(evaluator(hm, pi, adv, etas, program), program, halves)
     t0 = time.perf_counter()
     gradient_play(players, objectives, "L", iters, tol=0.0)
     seconds = (time.perf_counter() - t0) / iters

@@ -295,7 +295,7 @@ def line10(
     return Program(10, lam, b, objective, _eta_mode(eta_mode), eta_sign(eta_sense))
 
 
-def _evaluator(
+def evaluator(
     hm: HallucinatedModel, policy, adversary, etas: dict, program: Program
 ) -> Callable[[], dict[str, Estimate]]:
     """Estimates J_r (with eta_r), J_u (with eta_u) and the program's objective L; with
@@ -313,7 +313,7 @@ def _evaluator(
     return evaluate
 
 
-def _as_objectives(
+def objectives_of(
     evaluate: Callable[..., dict[str, Estimate]], program: Program, halves: bool = True
 ) -> Objectives:
     """Values for gradient play; with separate etas L is declared J_r + w J_u (rectified:
@@ -451,9 +451,9 @@ def solve(
             movers += [pi] if program.line == 9 else []
             for m in movers:
                 m.randomize(gen)
-        evaluate = _evaluator(hm, pi, adv, et, program)
+        evaluate = evaluator(hm, pi, adv, et, program)
         players = players_of(program, pi, adv, et, lr)
-        objectives = _as_objectives(evaluate, program)
+        objectives = objectives_of(evaluate, program)
         result = _solve(players, evaluate, objectives, gap_iters, lr, pi, adv, iters, tol, window)
         runs.append((result, (pi, adv, et)))
     if len(runs) == 1:
@@ -510,8 +510,8 @@ def floor_etas(hm, policy, adversary, etas: dict, program: Program, now: dict | 
             p.data.zero_()
     with torch.no_grad():
         if now is None:
-            now = _values(_evaluator(hm, policy, adversary, etas, program)())
-        mean = _evaluator(hm, policy, adversary, zero, program)()
+            now = _values(evaluator(hm, policy, adversary, etas, program)())
+        mean = evaluator(hm, policy, adversary, zero, program)()
     reset = 0
     for name in program.eta_names:
         key = program.eta_objective(name)

@@ -142,12 +142,12 @@ def test_mismatched_policy_dimensions(setup):
 @pytest.mark.parametrize("b", [5.0, 29.0], ids=["constraint-slack", "constraint-violated"])
 def test_linear_objective_gradient_equals_direct_gradient(setup, b):
     """L = J_r - lam [b - J_u]_+ is declared J_r + w J_u; its chain-rule gradient is exact."""
-    from gp_rhc.solvers import LINEAR, _as_objectives, _evaluator, line9
+    from gp_rhc.solvers import LINEAR, evaluator, line9, objectives_of
 
     task, hm = setup
     pi, adv, etas = fresh(task, 8)
     program = line9(LAM, b)
-    vals = _as_objectives(_evaluator(hm, pi, adv, etas, program), program)()
+    vals = objectives_of(evaluator(hm, pi, adv, etas, program), program)()
     params = list(adv.parameters()) + list(pi.parameters())
     direct = torch.autograd.grad(vals["L"], params, retain_graph=True)
     w = vals[LINEAR]["L"]
@@ -275,11 +275,11 @@ def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
     reference), for the agent, the adversary and both etas. An MLP agent (no vectorised
     form, so no view) on line 9 must make play_round fall back to one pass each."""
     from gp_rhc.solvers import (
-        _as_objectives,
-        _evaluator,
         _split_gradients,
+        evaluator,
         line9,
         line10,
+        objectives_of,
         players_of,
     )
 
@@ -292,15 +292,15 @@ def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
     etas = {"eta_r": eta_r, "eta_u": eta_u}
     program = (line9 if line == 9 else line10)(50.0, 14.0)  # violated: w = lam
     players = players_of(program, pi, adv, etas, 0.05)  # as `solve` plays them
-    evaluate = _evaluator(hm, pi, adv, etas, program)
-    vals = _as_objectives(evaluate, program)()
+    evaluate = evaluator(hm, pi, adv, etas, program)
+    vals = objectives_of(evaluate, program)()
     needs = {"J_r": {}, "J_u": {}}
     split = _split_gradients(players, needs, vals)
     if kind == "mlp" and line == 9:  # a player on both halves without a view: fall back
         assert split is None
         return
     assert split is not None  # the split is taken, not the per-objective fallback
-    reference = _as_objectives(evaluate, program, halves=False)()
+    reference = objectives_of(evaluate, program, halves=False)()
     for pl in players:
         params = list(pl.policy.parameters())
         for base in ("J_r", "J_u"):
