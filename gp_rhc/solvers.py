@@ -320,12 +320,12 @@ def objectives_of(
     w = lam where the constraint is violated, else 0; Lagrangian: w = nu), so its gradient
     needs no pass of its own; with ``halves`` the rollout's
     [`HalfSplit`][gp_rhc.hallucination.HalfSplit] is declared too, so that J_r and J_u
-    share one pass (false: one pass each, the path ``benchmarks/solvers.py`` compares
-    with)."""
+    share one pass (false: one pass each, the path ``benchmarks/gradient_play.py``
+    compares with)."""
 
     def objectives() -> dict:
         split = None if program.joint or not halves else HalfSplit()
-        est = evaluate(split) if split else evaluate()
+        est = evaluate(split)
         vals = {k: v.value for k, v in est.items()}
         if split:
             vals[SPLIT] = split
