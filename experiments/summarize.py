@@ -87,6 +87,27 @@ def oracle_cells(summaries: list[dict], group) -> str:
     )
 
 
+def oracle_provenance(summaries: list[dict]) -> str:
+    """Where the runs' pi* came from: each distinct (source, seed, number of solves), with
+    how many runs were measured against it."""
+    found = {}
+    for s in summaries:
+        if s.get("oracle_feasible") is None:
+            continue
+        k = s.get("oracle_solves", 1)
+        seeds = f"seeds {s['oracle_seed']}-{s['oracle_seed'] + k - 1}" if k > 1 else None
+        what = (
+            f"best of {k} solves ({seeds}): {s['oracle_source']}"
+            if seeds
+            else (f"one solve (seed {s['oracle_seed']}): {s['oracle_source']}")
+        )
+        found[what] = found.get(what, 0) + 1
+    if not found:
+        return "pi*: none solved."
+    runs = [f"{what} ({n} run{'s' if n != 1 else ''})" for what, n in found.items()]
+    return "pi*: " + "; ".join(runs) + "."
+
+
 def rates_section(runs) -> list[str]:
     """The rates table (prediction / measured exponent [95%] / held?, gp_rhc.rates) and
     each series' planner error: gradient play's line-9 solve error against the exact DP
@@ -153,9 +174,10 @@ def summarize(path: str | Path) -> str:
         "| seconds a run |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    audits = []
+    audits, solves = [], []
     for label, group in group_runs(runs).items():
         oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
+        solves += oracle
         lines.append(
             f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
             f"| {_ci([r.col('V_T')[-1] for r in group])} "
@@ -173,7 +195,8 @@ def summarize(path: str | Path) -> str:
         "Oracle: robust J_u of pi* against b; in how many runs b was feasible for it on its "
         "own solve's noise, and in what share of episodes it missed b on the fresh "
         "evaluation noise; the binding gap (how far pi*'s robust reward lies below the best "
-        "unconstrained candidate's; about 0 means the constraint is slack).",
+        "unconstrained candidate's; about 0 means the constraint is slack). "
+        + oracle_provenance(solves),
         "",
         "Lemma audits: episodes in which each lemma held / episodes checked (non-vacuous); "
         "vacuous rows (a right side at least the largest possible left side) cannot fail "

@@ -107,9 +107,15 @@ def cmd_check(args: argparse.Namespace) -> int:
             return 2
     t0 = time.perf_counter()
     s = oracle_summary(solve_oracle(task, cfg, b))
+    k = s["oracle_solves"]
+    solves = (
+        f" (best of {k} solves, seeds {s['oracle_seed']}-{s['oracle_seed'] + k - 1})"
+        if k > 1
+        else ""
+    )
     print(
         f"{args.config}: task {cfg.task}, H = {task.horizon}, b = {b:.4g}, oracle seed "
-        f"{s['oracle_seed']} "
+        f"{s['oracle_seed']}{solves} "
         f"(oracle solved in {time.perf_counter() - t0:.1f} s, source: {s['oracle_source']})"
     )
     print(

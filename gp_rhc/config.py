@@ -167,6 +167,9 @@ class LedgerConfig:
     oracle_seed: int | None = setting(
         None, 0, 2**62, doc="seed of the oracle's solve (the run's if unset): one pi* per sweep"
     )
+    oracle_solves: int = setting(
+        1, 1, 100, doc="pi* is the best of this many solves, of seeds oracle_seed, +1, ..."
+    )
     grid_points: int = setting(
         17, 0, 65, doc="exact grids (oracle, best-response starts) of <= 2-parameter classes; 0 off"
     )
@@ -231,7 +234,13 @@ class RunConfig:
                 f"config key `b` must be a finite number in [0, H = {task.horizon}] (the "
                 f"utility sums H steps of u in [0, 1]), got {self.b!r}"
             )
-        make_planner(task, self.planner, torch.Generator())
+        planner = make_planner(task, self.planner, torch.Generator())
+        if self.ledger.oracle_solves > 1 and getattr(planner, "policy_class", None) is not None:
+            raise ValueError(
+                f"config key `ledger.oracle_solves` = {self.ledger.oracle_solves}: planner "
+                f"{self.planner.kind!r} searches a finite class, whose best agent pi* is "
+                "found exactly by one scoring; set ledger.oracle_solves = 1"
+            )
 
     def to_dict(self) -> dict:
         """The config as a JSON-ready dict (what ``config.json`` holds and the run's hash

@@ -230,6 +230,50 @@ def score_candidates(
     return best
 
 
+def best_of_solves(
+    task,
+    solves: list[Oracle],
+    sources: list[str],
+    adversary: BoxPolicy,
+    b: float,
+    noise: CommonNoise,
+    br_restarts: int = 6,
+    generator: torch.Generator | None = None,
+    grid_points: int = 0,
+) -> Oracle:
+    """pi* as the best of independent solves of eqn:opt (theory/README.md choice 60).
+
+    Each solve picked its answer on its own noise, so their values are not comparable:
+    the answers are scored again together, by the same best responses on one fresh
+    ``noise`` ([`score_candidates`][gp_rhc.oracles.score_candidates]), and the feasible one
+    of largest robust reward wins, else the least infeasible. Its ``unconstrained_reward``
+    and ``max_utility`` are the largest over the solves and this scoring, ``candidates``
+    the solves' candidates in all.
+
+    Args:
+        solves: the k solves' answers.
+        sources: a name per solve (where the winner came from, e.g. its seed).
+        noise: the noise the answers are compared on, drawn for this comparison only.
+    """
+    best = score_candidates(
+        task,
+        [o.policy for o in solves],
+        adversary,
+        b,
+        noise,
+        sources,
+        br_restarts,
+        generator,
+        grid_points=grid_points,
+    )
+    best.unconstrained_reward = max(
+        best.unconstrained_reward, *(o.unconstrained_reward for o in solves)
+    )
+    best.max_utility = max(best.max_utility, *(o.max_utility for o in solves))
+    best.candidates = sum(o.candidates for o in solves)
+    return best
+
+
 def grid_applies(policy: BoxPolicy, adversary: BoxPolicy) -> bool:
     """True when both classes are affine with at most 2 parameters (the exact grid)."""
     return all(isinstance(p, AffinePolicy) and p.vector().numel() <= 2 for p in (policy, adversary))

@@ -48,11 +48,17 @@ from gp_rhc.integrity import (
 )
 from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.models.base import hyperparameters_of
-from gp_rhc.oracles import oracle_pi_star, score_candidates
+from gp_rhc.oracles import Oracle, best_of_solves, oracle_pi_star, score_candidates
 from gp_rhc.planners import make_planner
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, write_record, write_warmup
-from gp_rhc.seeding import INIT_STREAM, ORACLE_STREAM, WARMUP_STREAM, generator
+from gp_rhc.seeding import (
+    INIT_STREAM,
+    ORACLE_STREAM,
+    SELECTION_STREAM,
+    WARMUP_STREAM,
+    generator,
+)
 from gp_rhc.solvers import best_responses
 
 
@@ -73,8 +79,10 @@ def oracle_record(
         ``feasible`` (robust utility >= b; when False pi* is the least infeasible policy
         and regret is measured against it), ``source`` ("gradient" or "grid"),
         ``unconstrained_reward`` (the best robust reward of any candidate, feasible or
-        not), ``candidates``, ``policy`` (its state dict), ``seed`` (the seed of the solve)
-        and ``oracle_key`` (the hash of its inputs).
+        not), ``candidates``, ``policy`` (its state dict), ``seed`` (the seed of the first
+        solve), ``solves`` and ``solve_values`` (each solve's seed, robust reward and
+        utility and feasibility on its own noise) and ``oracle_key`` (the hash of its
+        inputs).
     """
     if not cfg.ledger.oracle:
         return None
@@ -120,41 +128,29 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     pi* lives in the class the planner searches: the agent's policy class, or, for a
     planner that declares a finite ``policy_class`` (parameter vectors [N, P], the exact
     planner's grid), the best of those N agents by the ledger's protocol (theory/README.md
-    choice 24: regret is against the best policy of the algorithm's class)."""
-    gen = generator(oracle_seed(cfg), ORACLE_STREAM)
-    noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
-    policy = agent_policy(task, cfg.planner.policy)
-    finite = getattr(make_planner(task, cfg.planner, torch.Generator()), "policy_class", None)
-    if finite is not None:  # a planner over a finite class: pi* is the best of that class
-        members = [copy.deepcopy(policy) for _ in range(len(finite))]
-        for member, theta in zip(members, finite, strict=True):
-            member.set_vector(theta)
-        o = score_candidates(
+    choice 24: regret is against the best policy of the algorithm's class).
+
+    With ``ledger.oracle_solves`` = k > 1 there are k solves, of seeds oracle_seed,
+    oracle_seed + 1, ..., oracle_seed + k - 1 (each the solve a run of that seed would make
+    alone), and pi* is the best of their answers scored together on fresh noise
+    ([`best_of_solves`][gp_rhc.oracles.best_of_solves]; theory/README.md choice 60).
+    """
+    seeds = [oracle_seed(cfg) + j for j in range(cfg.ledger.oracle_solves)]
+    solves = [solve_pi_star(task, cfg, b, seed) for seed in seeds]
+    o = solves[0]
+    if len(solves) > 1:
+        gen = generator(oracle_seed(cfg), SELECTION_STREAM)
+        particles = SELECTION_PARTICLES * cfg.ledger.eval_particles
+        o = best_of_solves(
             task,
-            members,
+            solves,
+            [f"{s.source}, seed {seed}" for s, seed in zip(solves, seeds, strict=True)],
             adversary_policy(task),
             b,
-            noise,
-            ["planner's class"] * len(members),
-            cfg.ledger.br_restarts,
-            gen,
-            grid_points=cfg.ledger.grid_points,
-            iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
-        )
-    else:
-        o = oracle_pi_star(
-            task,
-            policy,
-            adversary_policy(task),
-            b,
-            noise,
-            iters=cfg.ledger.oracle_iters,
-            restarts=cfg.ledger.oracle_restarts,
+            CommonNoise.draw(task, particles, gen),
             br_restarts=cfg.ledger.br_restarts,
             generator=gen,
             grid_points=cfg.ledger.grid_points,
-            # the evolution planner's method on the true f, with the oracle's step budget
-            es_rounds=cfg.ledger.oracle_iters if cfg.planner.kind == "evolution" else 0,
         )
     return {
         "robust_reward": float(o.robust_reward.value),
@@ -167,7 +163,57 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
         "candidates": o.candidates,
         "policy": o.policy.state_dict(),
         "seed": oracle_seed(cfg),
+        "solves": len(solves),
+        # each solve's answer on its own noise: (seed, robust J_r, robust J_u, feasible)
+        "solve_values": [
+            (seed, float(s.robust_reward.value), float(s.robust_utility.value), s.feasible)
+            for s, seed in zip(solves, seeds, strict=True)
+        ],
     }
+
+
+# pi* among several solves is picked on this many times the ledger's noise sequences, so
+# that one lucky draw does not decide which solve is best
+SELECTION_PARTICLES = 4
+
+
+def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
+    """One solve of pi* for ``cfg`` from the generator of ``seed`` (see
+    [`solve_oracle`][gp_rhc.runner.solve_oracle]): its noise, restarts and scoring."""
+    gen = generator(seed, ORACLE_STREAM)
+    noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
+    policy = agent_policy(task, cfg.planner.policy)
+    finite = getattr(make_planner(task, cfg.planner, torch.Generator()), "policy_class", None)
+    if finite is not None:  # a planner over a finite class: pi* is the best of that class
+        members = [copy.deepcopy(policy) for _ in range(len(finite))]
+        for member, theta in zip(members, finite, strict=True):
+            member.set_vector(theta)
+        return score_candidates(
+            task,
+            members,
+            adversary_policy(task),
+            b,
+            noise,
+            ["planner's class"] * len(members),
+            cfg.ledger.br_restarts,
+            gen,
+            grid_points=cfg.ledger.grid_points,
+            iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
+        )
+    return oracle_pi_star(
+        task,
+        policy,
+        adversary_policy(task),
+        b,
+        noise,
+        iters=cfg.ledger.oracle_iters,
+        restarts=cfg.ledger.oracle_restarts,
+        br_restarts=cfg.ledger.br_restarts,
+        generator=gen,
+        grid_points=cfg.ledger.grid_points,
+        # the evolution planner's method on the true f, with the oracle's step budget
+        es_rounds=cfg.ledger.oracle_iters if cfg.planner.kind == "evolution" else 0,
+    )
 
 
 def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfig, state):
@@ -583,6 +629,7 @@ def oracle_summary(record: dict | None) -> dict:
         "oracle_margin": U - b,
         "oracle_source": record["source"],
         "oracle_seed": record.get("seed"),
+        "oracle_solves": record.get("solves", 1),
         "max_robust_utility": record["max_robust_utility"],
         "unconstrained_robust_reward": free,
         # (max_pi robust J_r - robust J_r of pi*) / max_pi robust J_r: > 0 where b binds

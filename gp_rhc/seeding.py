@@ -13,6 +13,7 @@ import torch
 ORACLE_STREAM = 10**6  # the oracle pi*'s draws
 INIT_STREAM = 10**6 + 1  # the initial policies' parameters
 WARMUP_STREAM = 10**6 + 2  # the warm-up's random actions, starts and noise (data D_0)
+SELECTION_STREAM = 10**6 + 3  # the noise on which pi* is picked among several solves
 AUDIT_STREAM = 2 * 10**6  # the lemma audits' draws
 TRAJECTORY_STREAM = 3 * 10**6  # the worst-case trajectory of a finished run
 

@@ -5,12 +5,14 @@ adversary's parameter, |d tanh| <= 0.1 per step); the oracle's robust reward wit
 of the grid's pi* (grid optimum interior; grid step 0.075 in one parameter, 0.4 in two).
 """
 
+import copy
+
 import pytest
 import torch
 
 from gp_rhc.envs import make
-from gp_rhc.hallucination import CommonNoise
-from gp_rhc.oracles import grid_solution, oracle_pi_star, parameter_grid
+from gp_rhc.hallucination import CommonNoise, Estimate
+from gp_rhc.oracles import Oracle, best_of_solves, grid_solution, oracle_pi_star, parameter_grid
 from gp_rhc.policies import adversary_policy, agent_policy
 from gp_rhc.solvers import best_response
 
@@ -120,3 +122,28 @@ def test_es_oracle_candidates_reach_the_exact_grid_solution_of_a_binding_world()
     )
     assert es.feasible
     assert abs(float(es.robust_reward.value) - float(grid.robust_reward.value)) < 0.01
+
+
+def test_best_of_solves_rescores_the_answers_and_ignores_their_own_values():
+    """Three planted solves of the binding linear world whose own values lie: the best of
+    them is the feasible answer of largest robust reward on the grid (agent gain -12,
+    robust J_r 1.711), not the answer recorded best (gain -10, bias 2: robust J_r 3.44
+    but J_u 9.68 < b), nor the feasible one recorded second (gain -4: J_r 1.477)."""
+    task, pi, adv, noise = setting("linear", [0], horizon=15, b=0.0)
+    b = 12.0
+    thetas = torch.tensor([[-10.0, 2.0], [-4.0, 0.0], [-12.0, 0.0]], dtype=torch.float64)
+    grid = grid_solution(task, pi, adv, thetas, parameter_grid(adv, ADV_GRID), noise)
+    R, U = grid.robust_reward, grid.robust_utility
+    assert U[0] < b <= U[1] and U[2] >= b and R[2] > R[1] + 0.2 and R[0] > R[2]
+    solves = []
+    for theta, recorded, candidates in zip(thetas, (100.0, 50.0, 0.0), (3, 4, 5), strict=True):
+        policy = copy.deepcopy(pi)
+        policy.set_vector(theta)
+        value = Estimate(torch.tensor(recorded, dtype=torch.float64), 0.0)
+        solves.append(Oracle(policy, value, value, True, b, candidates=candidates))
+    best = best_of_solves(task, solves, ["planted C", "planted B", "planted A"], adv, b, noise)
+    assert best.source == "planted A" and torch.equal(best.policy.vector(), thetas[2])
+    assert best.feasible
+    assert float(best.robust_reward.value) == pytest.approx(float(R[2]), abs=0.01)
+    assert float(best.robust_utility.value) == pytest.approx(float(U[2]), abs=0.01)
+    assert best.candidates == 12

@@ -258,6 +258,19 @@ def test_a_run_without_an_oracle_reports_its_oracle_as_unknown():
     assert "unknown (no oracle)" in cells and "least-infeasible" not in cells
 
 
+def test_the_results_table_says_where_pi_star_came_from():
+    """One pi* shared by three runs (best of 5 solves), another by one run (one solve)."""
+    summarize = summarize_module()
+    shared = {"oracle_feasible": True, "oracle_seed": 0, "oracle_solves": 5}
+    shared["oracle_source"] = "gradient, seed 3"
+    own = {"oracle_feasible": False, "oracle_seed": 7, "oracle_source": "grid"}  # no key: 1
+    text = summarize.oracle_provenance([shared] * 3 + [own])
+    assert text == (
+        "pi*: best of 5 solves (seeds 0-4): gradient, seed 3 (3 runs); "
+        "one solve (seed 7): grid (1 run)."
+    )
+
+
 def test_seeds_share_one_oracle_through_a_shared_folder(tmp_path, monkeypatch):
     """With ``ledger.oracle_seed`` the runs of other seeds take pi* from the shared
     folder instead of solving it again, and the pi* they take is the one the oracle
@@ -292,3 +305,35 @@ def test_seeds_share_one_oracle_through_a_shared_folder(tmp_path, monkeypatch):
     torch.save({**torch.load(pooled, weights_only=False), "config_hash": "other"}, pooled)
     with pytest.raises(IntegrityError, match="shared oracle"):
         oracle_of("s2", 2, oracle_seed=3)
+
+
+def test_pi_star_is_the_best_of_ledger_oracle_solves(tmp_path):
+    """``ledger.oracle_solves = 3``: three solves, of seeds oracle_seed, +1 and +2, each the
+    solve a run of that seed makes alone (seed 3's values and answer agree with its own
+    solve), and pi* is the answer best on the fresh selection noise: seed 3's, not seed
+    4's, whose value on its own noise is the largest (3.03 against 2.93; a hand-checked
+    outcome of these seeds). A planner over a finite class refuses the key."""
+    from gp_rhc.envs import make
+    from gp_rhc.runner import oracle_summary, solve_oracle
+
+    weak = {"grid_points": 0, "oracle_iters": 2, "oracle_restarts": 1}  # solves that differ
+
+    def solve(seed, solves):
+        cfg = load_config(
+            TINY, b=1.8, ledger={**weak, "oracle_seed": seed, "oracle_solves": solves}
+        )
+        return solve_oracle(make(cfg.task, **cfg.task_options), cfg, 1.8)
+
+    best, alone = solve(2, 3), solve(3, 1)
+    assert [v[0] for v in best["solve_values"]] == [2, 3, 4]
+    assert best["solve_values"][1] == alone["solve_values"][0]
+    assert len({v[1] for v in best["solve_values"]}) == 3  # the solves found different answers
+    winner = int(best["source"].rsplit("seed ", 1)[1])
+    assert (
+        winner in (2, 3, 4) and best["solves"] == 3 and oracle_summary(best)["oracle_solves"] == 3
+    )
+    if winner == 3:
+        for key, value in alone["policy"].items():
+            assert torch.equal(best["policy"][key], value)
+    with pytest.raises(ValueError, match="`ledger.oracle_solves` = 2: planner 'exact'"):
+        load_config(TINY, planner={"kind": "exact"}, ledger={"oracle_solves": 2})
