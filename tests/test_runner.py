@@ -328,12 +328,10 @@ def test_pi_star_is_the_best_of_ledger_oracle_solves(tmp_path):
     assert [v[0] for v in best["solve_values"]] == [2, 3, 4]
     assert best["solve_values"][1] == alone["solve_values"][0]
     assert len({v[1] for v in best["solve_values"]}) == 3  # the solves found different answers
-    winner = int(best["source"].rsplit("seed ", 1)[1])
-    assert (
-        winner in (2, 3, 4) and best["solves"] == 3 and oracle_summary(best)["oracle_solves"] == 3
-    )
-    if winner == 3:
-        for key, value in alone["policy"].items():
-            assert torch.equal(best["policy"][key], value)
+    assert max(best["solve_values"], key=lambda v: v[1])[0] == 4
+    assert best["source"] == "gradient, seed 3" and best["solves"] == 3
+    assert oracle_summary(best)["oracle_solves"] == 3
+    for key, value in alone["policy"].items():
+        assert torch.equal(best["policy"][key], value)
     with pytest.raises(ValueError, match="`ledger.oracle_solves` = 2: planner 'exact'"):
         load_config(TINY, planner={"kind": "exact"}, ledger={"oracle_solves": 2})
