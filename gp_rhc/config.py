@@ -168,7 +168,11 @@ class LedgerConfig:
         None, 0, 2**62, doc="seed of the oracle's solve (the run's if unset): one pi* per sweep"
     )
     oracle_solves: int = setting(
-        1, 1, 100, doc="pi* is the best of this many solves, of seeds oracle_seed, +1, ..."
+        1,
+        1,
+        100,
+        doc="pi* is the best of this many solves, of seeds oracle_seed, +1, ...",
+        omit_default=True,
     )
     grid_points: int = setting(
         17, 0, 65, doc="exact grids (oracle, best-response starts) of <= 2-parameter classes; 0 off"
