@@ -8,6 +8,8 @@ policy follows (by Danskin's theorem) the gradient of its robust objective at th
 best responses. Its answer is then re-evaluated by best responses with restarts. For affine
 classes of 1-2 parameters, the grid solver evaluates every (agent, adversary) pair of a
 parameter grid at once and solves both minima and the constrained maximum exactly on it.
+Several solves of different seeds are compared on fresh noise by
+[`best_of_solves`][gp_rhc.oracles.best_of_solves] (``ledger.oracle_solves``).
 """
 
 from __future__ import annotations
