@@ -94,13 +94,13 @@ def oracle_provenance(summaries: list[dict]) -> str:
     for s in summaries:
         if s.get("oracle_feasible") is None:
             continue
-        k = s.get("oracle_solves", 1)
-        seeds = f"seeds {s['oracle_seed']}-{s['oracle_seed'] + k - 1}" if k > 1 else None
-        what = (
-            f"best of {k} solves ({seeds}): {s['oracle_source']}"
-            if seeds
-            else (f"one solve (seed {s['oracle_seed']}): {s['oracle_source']}")
+        k, seed = s.get("oracle_solves", 1), s["oracle_seed"]
+        solved = (
+            f"best of {k} solves (seeds {seed}-{seed + k - 1})"
+            if k > 1
+            else f"one solve (seed {seed})"
         )
+        what = f"{solved}: {s['oracle_source']}"
         found[what] = found.get(what, 0) + 1
     if not found:
         return "pi*: none solved."
@@ -174,10 +174,10 @@ def summarize(path: str | Path) -> str:
         "| seconds a run |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    audits, solves = [], []
+    audits, summaries = [], []
     for label, group in group_runs(runs).items():
         oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
-        solves += oracle
+        summaries += oracle
         lines.append(
             f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
             f"| {_ci([r.col('V_T')[-1] for r in group])} "
@@ -196,7 +196,7 @@ def summarize(path: str | Path) -> str:
         "own solve's noise, and in what share of episodes it missed b on the fresh "
         "evaluation noise; the binding gap (how far pi*'s robust reward lies below the best "
         "unconstrained candidate's; about 0 means the constraint is slack). "
-        + oracle_provenance(solves),
+        + oracle_provenance(summaries),
         "",
         "Lemma audits: episodes in which each lemma held / episodes checked (non-vacuous); "
         "vacuous rows (a right side at least the largest possible left side) cannot fail "
