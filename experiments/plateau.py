@@ -52,10 +52,15 @@ def windows(values: list[float], window: int) -> tuple[float, float]:
     return statistics.mean(values[-2 * window : -window]), statistics.mean(values[-window:])
 
 
+def episode_rows(folder: Path) -> list[dict]:
+    """The rows of a run folder's ``episodes.csv``, one an episode played so far."""
+    with (folder / "episodes.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
 def run_change(folder: Path, window: int, tol: float) -> Change:
     """The robust reward's and robust violation's last-window change of one run folder."""
-    with (folder / "episodes.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
+    rows = episode_rows(folder)
     cfg = read_run_config(folder)
     horizon = make(cfg.task, **cfg.task_options).horizon
     col = {k: [float(r[k]) for r in rows] for k in ("robust_J_r", "robust_violation", "robust_J_u")}
@@ -64,6 +69,26 @@ def run_change(folder: Path, window: int, tol: float) -> Change:
     _, u_last = windows(col["robust_J_u"], window)
     plateaued = abs(last - before) <= tol * horizon
     return Change(folder.name, before, last, v_before, v_last, u_last, plateaued)
+
+
+def judge_runs(folder: Path, window: int, tol: float) -> tuple[list[Change], list[str]]:
+    """Judge every finished run folder under ``folder`` (a sweep's ``out``).
+
+    A run still playing (fewer rows in ``episodes.csv`` than its config's ``episodes``) is
+    not judged: its last window is not the run's last, so "plateaued" would describe an
+    episode the run has not reached.
+
+    Returns:
+        The finished runs' changes, and the unfinished ones as "name (k of T episodes)".
+    """
+    changes, unfinished = [], []
+    for run in sorted(p.parent for p in folder.glob("*/episodes.csv")):
+        played, planned = len(episode_rows(run)), read_run_config(run).episodes
+        if played < planned:
+            unfinished.append(f"{run.name} ({played} of {planned} episodes)")
+        else:
+            changes.append(run_change(run, window, tol))
+    return changes, unfinished
 
 
 def series_of(run: str) -> str:
@@ -77,10 +102,12 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=5, help="episodes per window")
     parser.add_argument("--tol", type=float, default=0.05, help="plateau tolerance, times H")
     args = parser.parse_args()
-    runs = sorted(p.parent for p in args.folder.glob("*/episodes.csv"))
-    if not runs:
-        raise SystemExit(f"{args.folder}: no run folder with an episodes.csv")
-    changes = [run_change(run, args.window, args.tol) for run in runs]
+    changes, unfinished = judge_runs(args.folder, args.window, args.tol)
+    if not changes:
+        raise SystemExit(
+            f"{args.folder}: no finished run to judge"
+            + (f" (unfinished: {', '.join(unfinished)})" if unfinished else "")
+        )
     w = args.window
     print(
         f"| run | robust J_r, {w} before | last {w} | change | plateaued | "
@@ -103,6 +130,8 @@ def main() -> None:
             f"| {name} | {sum(c.plateaued for c in group)}/{len(group)} | "
             f"{statistics.median(moves):.1f} | {max(moves):.1f} | {dv:+.2f} |"
         )
+    if unfinished:
+        print(f"\nnot judged, unfinished: {', '.join(unfinished)}")
 
 
 if __name__ == "__main__":

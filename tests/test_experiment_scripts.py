@@ -65,14 +65,19 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
     last 2 average 25 against 21 before: change 4 > 0.05 H = 2.5."""
     import json
 
-    from experiments.plateau import run_change, windows
+    from experiments.plateau import judge_runs, run_change, windows
     from gp_rhc.config import config_dict, load_config
 
     assert windows([1.0, 2.0, 3.0, 5.0], 2) == (1.5, 4.0)
     with pytest.raises(ValueError, match="window"):
         windows([1.0, 2.0, 3.0], 2)
-    cfg = config_dict(load_config("experiments/cartpole/run.toml"))
-    for name, tail in (("flat", [20.0, 22.0, 20.0, 22.0]), ("moving", [20.0, 22.0, 24.0, 26.0])):
+    cfg = {**config_dict(load_config("experiments/cartpole/run.toml")), "episodes": 8}
+    runs = (
+        ("flat", [20.0, 22.0, 20.0, 22.0]),
+        ("moving", [20.0, 22.0, 24.0, 26.0]),
+        ("playing", [20.0]),  # 5 of its 8 episodes: still running
+    )
+    for name, tail in runs:
         run = tmp_path / name
         run.mkdir()
         (run / "config.json").write_text(json.dumps(cfg))
@@ -84,3 +89,7 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
     assert flat.plateaued and (flat.before, flat.last) == (21.0, 21.0)
     assert not moving.plateaued and (moving.before, moving.last) == (21.0, 25.0)
     assert moving.violation_last == 22.0 and moving.utility_last == 25.0
+    # a run still playing is listed, not judged on the episodes it has reached
+    changes, unfinished = judge_runs(tmp_path, 2, 0.05)
+    assert [c.run for c in changes] == ["flat", "moving"]
+    assert unfinished == ["playing (5 of 8 episodes)"]
