@@ -522,8 +522,17 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
 
 
 def _legend_below(a) -> None:
-    """The legend under the axes, where it cannot cover data."""
-    a.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
+    """The legend under the axes, where it cannot cover data: in two columns, or in one
+    where a label is too long for two to fit under the axes (past 40 characters the
+    layout collapsed the axes to make room)."""
+    one_column = max(map(len, a.get_legend_handles_labels()[1]), default=0) > 40
+    a.legend(
+        fontsize=8,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.18 if one_column else -0.14),
+        ncol=1 if one_column else 2,
+        frameon=False,
+    )
 
 
 def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:

@@ -102,3 +102,23 @@ def test_trajectory_figure_of_a_lane_merge(tmp_path):
     png = plot_information(load_runs(tmp_path / "run"), tmp_path / "fig")
     with open(png.with_suffix(".csv")) as fh:
         assert "rate" in {r["series"] for r in csv.DictReader(fh)}
+
+
+def test_a_legend_under_the_axes_takes_one_column_when_a_label_is_long():
+    """Two columns of labels over 40 characters collapsed the axes of the 30-episode
+    CartPole figure ("primal_dual, long (best-response adversary)", 43)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gp_rhc.plotting import _legend_below
+
+    fig, (short, long) = plt.subplots(1, 2)
+    short.plot([0, 1], label="rhc_ucrl (best-response adversary)")  # 34 characters
+    long.plot([0, 1], label="primal_dual, long (best-response adversary)")
+    for a in (short, long):
+        a.plot([0, 1], label="b")
+        _legend_below(a)
+    assert (short.get_legend()._ncols, long.get_legend()._ncols) == (2, 1)
+    plt.close(fig)
