@@ -58,17 +58,22 @@ def episode_rows(folder: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def run_change(folder: Path, window: int, tol: float) -> Change:
-    """The robust reward's and robust violation's last-window change of one run folder."""
-    rows = episode_rows(folder)
-    cfg = read_run_config(folder)
-    horizon = make(cfg.task, **cfg.task_options).horizon
+def run_change(name: str, rows: list[dict], horizon: int, window: int, tol: float) -> Change:
+    """The robust reward's and robust violation's last-window change of one run.
+
+    Args:
+        name: the run's folder name.
+        rows: its ``episodes.csv`` rows (`episode_rows`).
+        horizon: its task's H; the plateau tolerance is ``tol * horizon``.
+        window: episodes per window.
+        tol: the plateau tolerance, times H.
+    """
     col = {k: [float(r[k]) for r in rows] for k in ("robust_J_r", "robust_violation", "robust_J_u")}
     before, last = windows(col["robust_J_r"], window)
     v_before, v_last = windows(col["robust_violation"], window)
     _, u_last = windows(col["robust_J_u"], window)
     plateaued = abs(last - before) <= tol * horizon
-    return Change(folder.name, before, last, v_before, v_last, u_last, plateaued)
+    return Change(name, before, last, v_before, v_last, u_last, plateaued)
 
 
 def judge_runs(folder: Path, window: int, tol: float) -> tuple[list[Change], list[str]]:
@@ -83,11 +88,12 @@ def judge_runs(folder: Path, window: int, tol: float) -> tuple[list[Change], lis
     """
     changes, unfinished = [], []
     for run in sorted(p.parent for p in folder.glob("*/episodes.csv")):
-        played, planned = len(episode_rows(run)), read_run_config(run).episodes
-        if played < planned:
-            unfinished.append(f"{run.name} ({played} of {planned} episodes)")
+        rows, cfg = episode_rows(run), read_run_config(run)
+        if len(rows) < cfg.episodes:
+            unfinished.append(f"{run.name} ({len(rows)} of {cfg.episodes} episodes)")
         else:
-            changes.append(run_change(run, window, tol))
+            horizon = make(cfg.task, **cfg.task_options).horizon
+            changes.append(run_change(run.name, rows, horizon, window, tol))
     return changes, unfinished
 
 

@@ -65,7 +65,7 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
     last 2 average 25 against 21 before: change 4 > 0.05 H = 2.5."""
     import json
 
-    from experiments.plateau import judge_runs, run_change, windows
+    from experiments.plateau import judge_runs, windows
     from gp_rhc.config import config_dict, load_config
 
     assert windows([1.0, 2.0, 3.0, 5.0], 2) == (1.5, 4.0)
@@ -85,11 +85,11 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
         for t, value in enumerate([10.0] * 4 + tail, 1):
             lines.append(f"{t},{value},{47.0 - value},{value}")
         (run / "episodes.csv").write_text("\n".join(lines) + "\n")
-    flat, moving = (run_change(tmp_path / name, 2, 0.05) for name in ("flat", "moving"))
+    changes, unfinished = judge_runs(tmp_path, 2, 0.05)
+    # a run still playing is listed, not judged on the episodes it has reached
+    assert [c.run for c in changes] == ["flat", "moving"]
+    assert unfinished == ["playing (5 of 8 episodes)"]
+    flat, moving = changes
     assert flat.plateaued and (flat.before, flat.last) == (21.0, 21.0)
     assert not moving.plateaued and (moving.before, moving.last) == (21.0, 25.0)
     assert moving.violation_last == 22.0 and moving.utility_last == 25.0
-    # a run still playing is listed, not judged on the episodes it has reached
-    changes, unfinished = judge_runs(tmp_path, 2, 0.05)
-    assert [c.run for c in changes] == ["flat", "moving"]
-    assert unfinished == ["playing (5 of 8 episodes)"]
