@@ -166,7 +166,20 @@ def rates_section(runs) -> list[str]:
 
 
 def summarize(path: str | Path) -> str:
-    runs = load_runs(path)
+    """The tables of the ended runs at or under ``path`` (a run still playing has no
+    ``summary.json`` and is named in the closing line, not tabled).
+
+    Raises:
+        SystemExit: no run under ``path`` has ended.
+    """
+    runs, playing = [], []
+    for run in load_runs(path):
+        if run.ended:
+            runs.append(run)
+        else:
+            playing.append(f"{run.folder.name} ({len(run.rows)} of {run.cfg['episodes']} episodes)")
+    if not runs:
+        raise SystemExit(f"{path}: no run has ended yet (no summary.json in {', '.join(playing)})")
     lines = [
         "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
         "| robust violation (last 3) | infeasible (last 5) | coverage | oracle robust J_r "
@@ -214,6 +227,10 @@ def summarize(path: str | Path) -> str:
     warmups = sorted({r.warmup_transitions for r in runs})
     after = "" if warmups == [0] else f" after {'/'.join(map(str, warmups))} warm-up transitions"
     lines += ["", f"({len(runs)} runs of {span} episodes{after}; read from `{path}`.)"]
+    if playing:
+        lines.append(
+            f"\nNot tabled, not ended (no summary.json: still playing, or stopped): {', '.join(playing)}."
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -68,6 +68,12 @@ class RunData:
         """The b the run used: the config's, else the task's default."""
         return self.task.b if self.cfg["b"] is None else self.cfg["b"]
 
+    @property
+    def ended(self) -> bool:
+        """Whether the run has ended: its ``summary.json`` is written after its last
+        episode (a run still playing, or killed, has none)."""
+        return (self.folder / "summary.json").exists()
+
     def col(self, name: str) -> np.ndarray:
         """The ledger column ``name`` as floats, one per episode."""
         return np.array([float(r[name]) for r in self.rows], dtype=float)

@@ -2,6 +2,7 @@
 
 import csv
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,12 @@ def test_every_figure_renders_with_its_series(tmp_path):
     table = summarize_module().summarize(tmp_path)
     assert "| rhc_ucrl | 2 |" in table and "| transition_bind |" in table
     assert "| rhc_ucrl | 8/8 | 8/8 |" in table  # 2 seeds x 4 episodes, all held
+    # a run still playing (no summary.json yet) is named, not tabled beside the ended ones
+    shutil.copytree(tmp_path / "s1", tmp_path / "s9")
+    (tmp_path / "s9" / "summary.json").unlink()
+    table = summarize_module().summarize(tmp_path)
+    assert "| rhc_ucrl | 2 |" in table and "| rhc_ucrl | 8/8 | 8/8 |" in table
+    assert "not ended (no summary.json: still playing, or stopped): s9 (4 of 4" in table
 
 
 def test_slope_text_tells_unknown_regret_from_an_unfittable_slope():
