@@ -229,7 +229,8 @@ def summarize(path: str | Path) -> str:
     lines += ["", f"({len(runs)} runs of {span} episodes{after}; read from `{path}`.)"]
     if playing:
         lines.append(
-            f"\nNot tabled, not ended (no summary.json: still playing, or stopped): {', '.join(playing)}."
+            "\nNot tabled, not ended (no summary.json: still playing, or stopped): "
+            + f"{', '.join(playing)}."
         )
     return "\n".join(lines) + "\n"
 
