@@ -528,17 +528,16 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
 
 
 def _legend_below(a) -> None:
-    """The legend under the axes, where it cannot cover data: in two columns, or in one
-    where a label is too long for two to fit under the axes (past 40 characters the
-    layout collapsed the axes to make room)."""
-    one_column = max(map(len, a.get_legend_handles_labels()[1]), default=0) > 40
-    a.legend(
-        fontsize=8,
-        loc="upper center",
-        bbox_to_anchor=(0.5, -0.18 if one_column else -0.14),
-        ncol=1 if one_column else 2,
-        frameon=False,
-    )
+    """The legend under the axes, where it cannot cover data: in two columns where they
+    fit in the axes' share of the figure's width, else in one (a legend wider than its
+    share made the layout collapse the axes to make room)."""
+    style = dict(fontsize=8, loc="upper center", frameon=False)
+    legend = a.legend(ncol=2, bbox_to_anchor=(0.5, -0.14), **style)
+    fig = a.get_figure()
+    width = legend.get_window_extent(fig.canvas.get_renderer()).width
+    share = fig.get_figwidth() * fig.dpi / a.get_subplotspec().get_gridspec().ncols
+    if width > 1.1 * share:  # 1.05 rendered (the default experiment), 1.19 collapsed
+        a.legend(ncol=1, bbox_to_anchor=(0.5, -0.18), **style)
 
 
 def plot_paper_style(runs: list[RunData], out_dir: Path, anchors: dict | None = None) -> Path:

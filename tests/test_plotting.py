@@ -111,21 +111,31 @@ def test_trajectory_figure_of_a_lane_merge(tmp_path):
         assert "rate" in {r["series"] for r in csv.DictReader(fh)}
 
 
-def test_a_legend_under_the_axes_takes_one_column_when_a_label_is_long():
-    """Two columns of labels over 40 characters collapsed the axes of the 30-episode
-    CartPole figure ("primal_dual, long (best-response adversary)", 43)."""
-    import matplotlib
+def test_a_legend_under_the_axes_never_collapses_the_layout():
+    """Two columns of labels too wide for the axes' half of the figure collapsed the
+    axes of two 30-episode figures ("constrained_layout not applied": CartPole's
+    "primal_dual, long (best-response adversary)", 43 characters, and Pendulum's
+    "rhc_ucrl, long (best-response adversary)", 40). Each series' entries, in a figure
+    as the curves figure builds it, must render without that warning; the default
+    experiment's ("rhc_ucrl (best-response adversary)", 34) keep two columns."""
+    import warnings
 
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gp_rhc.plotting import _legend_below
+    from gp_rhc.plotting import _legend_below, _subplots
 
-    fig, (short, long) = plt.subplots(1, 2)
-    short.plot([0, 1], label="rhc_ucrl (best-response adversary)")  # 34 characters
-    long.plot([0, 1], label="primal_dual, long (best-response adversary)")
-    for a in (short, long):
-        a.plot([0, 1], label="b")
-        _legend_below(a)
-    assert (short.get_legend()._ncols, long.get_legend()._ncols) == (2, 1)
-    plt.close(fig)
+    columns = {"rhc_ucrl": 2, "rhc_ucrl, long": 1, "primal_dual, long": 1}
+    for series, expected in columns.items():
+        fig, axes = _subplots(2, "t")
+        for a in axes:  # the curves figure's entries: each series, then its robust curve
+            for name in (series, series.replace("rhc", "rh")):
+                a.plot([0, 1], label=name)
+                a.plot([0, 1], "--", label=f"{name} (best-response adversary)")
+        axes[1].axhline(0.5, ls=":", label="threshold b = 14")
+        for a in axes:
+            _legend_below(a)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # the collapse is a UserWarning at draw time
+            fig.canvas.draw()
+        assert axes[0].get_legend()._ncols == expected, series
+        plt.close(fig)
