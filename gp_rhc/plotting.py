@@ -530,13 +530,13 @@ def plot_curves(runs: list[RunData], out_dir: Path) -> Path:
 def _legend_below(a) -> None:
     """The legend under the axes, where it cannot cover data: in two columns where they
     fit in the axes' share of the figure's width, else in one (a legend wider than its
-    share made the layout collapse the axes to make room)."""
+    share overlapped the next axes' legend, or made the layout collapse the axes)."""
     style = dict(fontsize=8, loc="upper center", frameon=False)
     legend = a.legend(ncol=2, bbox_to_anchor=(0.5, -0.14), **style)
     fig = a.get_figure()
     width = legend.get_window_extent(fig.canvas.get_renderer()).width
     share = fig.get_figwidth() * fig.dpi / a.get_subplotspec().get_gridspec().ncols
-    if width > 1.1 * share:  # 1.05 rendered (the default experiment), 1.19 collapsed
+    if width > share:  # wider: it overlaps its neighbour's (1.05) or collapses the axes (1.19)
         a.legend(ncol=1, bbox_to_anchor=(0.5, -0.18), **style)
 
 

@@ -115,16 +115,17 @@ def test_a_legend_under_the_axes_never_collapses_the_layout():
     """Two columns of labels too wide for the axes' half of the figure collapsed the
     axes of two 30-episode figures ("constrained_layout not applied": CartPole's
     "primal_dual, long (best-response adversary)", 43 characters, and Pendulum's
-    "rhc_ucrl, long (best-response adversary)", 40). Each series' entries, in a figure
-    as the curves figure builds it, must render without that warning; the default
-    experiment's ("rhc_ucrl (best-response adversary)", 34) keep two columns."""
+    "rhc_ucrl, long (best-response adversary)", 40), and at 34 ("rhc_ucrl
+    (best-response adversary)", the default experiment) the two legends overlapped.
+    Each series' entries, in a figure as the curves figure builds it, must render
+    without a warning, in one column where they are that long and in two where short."""
     import warnings
 
     import matplotlib.pyplot as plt
 
     from gp_rhc.plotting import _legend_below, _subplots
 
-    columns = {"rhc_ucrl": 2, "rhc_ucrl, long": 1, "primal_dual, long": 1}
+    columns = {"pd": 2, "rhc_ucrl": 1, "rhc_ucrl, long": 1, "primal_dual, long": 1}
     for series, expected in columns.items():
         fig, axes = _subplots(2, "t")
         for a in axes:  # the curves figure's entries: each series, then its robust curve
