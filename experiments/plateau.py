@@ -9,20 +9,18 @@ same way and reported beside it (a run can settle in reward while its violation 
 moves), as is the last window's robust J_u.
 
 Run: ``python experiments/plateau.py RESULTS_FOLDER [--window 5] [--tol 0.05]`` (the
-sweep's ``out``; every run folder in it with an ``episodes.csv``).
+sweep's ``out``; every run folder in it, as the figures read them).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import re
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from gp_rhc.config import read_run_config
-from gp_rhc.envs import make
+from gp_rhc.plotting import load_runs
 
 
 @dataclass
@@ -52,18 +50,12 @@ def windows(values: list[float], window: int) -> tuple[float, float]:
     return statistics.mean(values[-2 * window : -window]), statistics.mean(values[-window:])
 
 
-def episode_rows(folder: Path) -> list[dict]:
-    """The rows of a run folder's ``episodes.csv``, one an episode played so far."""
-    with (folder / "episodes.csv").open() as fh:
-        return list(csv.DictReader(fh))
-
-
 def run_change(name: str, rows: list[dict], horizon: int, window: int, tol: float) -> Change:
     """The robust reward's and robust violation's last-window change of one run.
 
     Args:
         name: the run's folder name.
-        rows: its ``episodes.csv`` rows (`episode_rows`).
+        rows: its ``episodes.csv`` rows.
         horizon: its task's H; the plateau tolerance is ``tol * horizon``.
         window: episodes per window.
         tol: the plateau tolerance, times H.
@@ -77,23 +69,24 @@ def run_change(name: str, rows: list[dict], horizon: int, window: int, tol: floa
 
 
 def judge_runs(folder: Path, window: int, tol: float) -> tuple[list[Change], list[str]]:
-    """Judge every finished run folder under ``folder`` (a sweep's ``out``).
+    """Judge every ended run under ``folder`` (a sweep's ``out``, or one run folder).
 
-    A run still playing (fewer rows in ``episodes.csv`` than its config's ``episodes``) is
-    not judged: its last window is not the run's last, so "plateaued" would describe an
+    A run that has not ended (no ``summary.json``: still playing, or stopped) is not
+    judged: its last window is not the run's last, so "plateaued" would describe an
     episode the run has not reached.
 
     Returns:
-        The finished runs' changes, and the unfinished ones as "name (k of T episodes)".
+        The ended runs' changes, and the others as "name (k of T episodes)".
+
+    Raises:
+        FileNotFoundError: no run folder is under ``folder``.
     """
     changes, unfinished = [], []
-    for run in sorted(p.parent for p in folder.glob("*/episodes.csv")):
-        rows, cfg = episode_rows(run), read_run_config(run)
-        if len(rows) < cfg.episodes:
-            unfinished.append(f"{run.name} ({len(rows)} of {cfg.episodes} episodes)")
+    for run in load_runs(folder, with_empty=True):
+        if run.ended:
+            changes.append(run_change(run.folder.name, run.rows, run.task.horizon, window, tol))
         else:
-            horizon = make(cfg.task, **cfg.task_options).horizon
-            changes.append(run_change(run.name, rows, horizon, window, tol))
+            unfinished.append(run.progress)
     return changes, unfinished
 
 
@@ -108,11 +101,14 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=5, help="episodes per window")
     parser.add_argument("--tol", type=float, default=0.05, help="plateau tolerance, times H")
     args = parser.parse_args()
-    changes, unfinished = judge_runs(args.folder, args.window, args.tol)
+    try:
+        changes, unfinished = judge_runs(args.folder, args.window, args.tol)
+    except FileNotFoundError as err:
+        raise SystemExit(str(err)) from None
     if not changes:
         raise SystemExit(
-            f"{args.folder}: no finished run to judge"
-            + (f" (unfinished: {', '.join(unfinished)})" if unfinished else "")
+            f"{args.folder}: no run has ended yet"
+            + (f" (not ended: {', '.join(unfinished)})" if unfinished else "")
         )
     w = args.window
     print(
@@ -137,7 +133,7 @@ def main() -> None:
             f"{statistics.median(moves):.1f} | {max(moves):.1f} | {dv:+.2f} |"
         )
     if unfinished:
-        print(f"\nnot judged, unfinished: {', '.join(unfinished)}")
+        print(f"\nNot judged, not ended (no summary.json): {', '.join(unfinished)}")
 
 
 if __name__ == "__main__":

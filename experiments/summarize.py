@@ -177,7 +177,7 @@ def summarize(path: str | Path) -> str:
         if run.ended:
             runs.append(run)
         else:
-            playing.append(f"{run.folder.name} ({len(run.rows)} of {run.cfg['episodes']} episodes)")
+            playing.append(run.progress)
     if not runs:
         raise SystemExit(f"{path}: no run has ended yet (no summary.json in {', '.join(playing)})")
     lines = [

@@ -74,6 +74,11 @@ class RunData:
         episode (a run still playing, or killed, has none)."""
         return (self.folder / "summary.json").exists()
 
+    @property
+    def progress(self) -> str:
+        """How far the run has played, as "folder (k of T episodes)"."""
+        return f"{self.folder.name} ({len(self.rows)} of {self.cfg['episodes']} episodes)"
+
     def col(self, name: str) -> np.ndarray:
         """The ledger column ``name`` as floats, one per episode."""
         return np.array([float(r[name]) for r in self.rows], dtype=float)
@@ -89,9 +94,21 @@ def _read_csv(path: Path) -> list:
         return list(csv.DictReader(fh))
 
 
-def load_runs(path: str | Path, folders: list[str | Path] | None = None) -> list[RunData]:
+def load_runs(
+    path: str | Path, folders: list[str | Path] | None = None, with_empty: bool = False
+) -> list[RunData]:
     """The run folders at or under ``path`` (or exactly ``folders``, say a sweep's own
-    cells), with their audit constants where ``audit/constants.json`` exists."""
+    cells), with their audit constants where ``audit/constants.json`` exists.
+
+    Args:
+        path: a run folder, or a folder of run folders (a sweep's ``out``).
+        folders: exactly these run folders instead of those under ``path``.
+        with_empty: keep the runs that have played no episode yet (no ledger row), for a
+            listing of progress; the figures skip them.
+
+    Raises:
+        FileNotFoundError: no run (with an episode, unless ``with_empty``) is there.
+    """
     runs = []
     chosen = [Path(f) for f in folders] if folders is not None else None
     for folder in chosen if chosen is not None else [Path(c.out) for c in run_folders(path)]:
@@ -99,7 +116,7 @@ def load_runs(path: str | Path, folders: list[str | Path] | None = None) -> list
             continue
         cfg = json.loads((folder / "config.json").read_text())
         rows = _read_csv(folder / "episodes.csv")
-        if not rows:
+        if not rows and not with_empty:
             continue
         constants_path = folder / "audit" / "constants.json"
         constants = json.loads(constants_path.read_text()) if constants_path.exists() else None

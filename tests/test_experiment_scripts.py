@@ -76,19 +76,27 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
         ("flat", [20.0, 22.0, 20.0, 22.0]),
         ("moving", [20.0, 22.0, 24.0, 26.0]),
         ("playing", [20.0]),  # 5 of its 8 episodes: still running
+        ("stopped", [20.0, 22.0, 20.0]),  # killed after episode 7: no summary.json
+        ("starting", None),  # no episode played yet: a header alone
     )
     for name, tail in runs:
         run = tmp_path / name
         run.mkdir()
         (run / "config.json").write_text(json.dumps(cfg))
         lines = ["episode,robust_J_r,robust_violation,robust_J_u"]
-        for t, value in enumerate([10.0] * 4 + tail, 1):
+        for t, value in enumerate([] if tail is None else [10.0] * 4 + tail, 1):
             lines.append(f"{t},{value},{47.0 - value},{value}")
         (run / "episodes.csv").write_text("\n".join(lines) + "\n")
+        if name in ("flat", "moving"):  # the runner writes it after the last episode
+            (run / "summary.json").write_text("{}")
     changes, unfinished = judge_runs(tmp_path, 2, 0.05)
-    # a run still playing is listed, not judged on the episodes it has reached
+    # a run that has not ended is listed, not judged on the episodes it has reached
     assert [c.run for c in changes] == ["flat", "moving"]
-    assert unfinished == ["playing (5 of 8 episodes)"]
+    assert unfinished == [
+        "playing (5 of 8 episodes)",
+        "starting (0 of 8 episodes)",
+        "stopped (7 of 8 episodes)",
+    ]
     flat, moving = changes
     assert flat.plateaued and (flat.before, flat.last) == (21.0, 21.0)
     assert not moving.plateaued and (moving.before, moving.last) == (21.0, 25.0)
