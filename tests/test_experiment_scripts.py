@@ -101,3 +101,44 @@ def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_pat
     assert flat.plateaued and (flat.before, flat.last) == (21.0, 21.0)
     assert not moving.plateaued and (moving.before, moving.last) == (21.0, 25.0)
     assert moving.violation_last == 22.0 and moving.utility_last == 25.0
+
+
+def test_line9_flatness_verdicts_where_solved_by_hand():
+    """H = 50, tol 0.02 H = 1: the planned agent at 49.9 with a random agent at 49.2 is
+    flat (49.2 >= 48.9) and not beaten; at 45 against a probe agent's 49.2 it is beaten
+    (49.2 > 46) and flat; at 49.9 against 47.0 at most neither. At beta = 0 it is below
+    the zero agent where it scores 11.2 against 17.3."""
+    from experiments.line9_flatness import Probe
+
+    def probe(planned: float, planned_mean: float) -> Probe:
+        return Probe("r_s0", 100, 1.0, 50, [planned, 46.8, 49.2], [planned_mean, 17.3, 30.9])
+
+    assert probe(49.9, 11.2).flat(0.02) and not probe(49.9, 11.2).beaten(0.02)
+    assert probe(45.0, 0.0).beaten(0.02) and probe(45.0, 0.0).flat(0.02)
+    alone = Probe("r_s0", 100, 1.0, 50, [49.9, 46.8, 47.0], [20.0, 17.3, 30.9])
+    assert not alone.flat(0.02) and not alone.beaten(0.02)
+    assert probe(49.9, 11.2).below_zero_on_mean() and not alone.below_zero_on_mean()
+
+
+def test_line9_flatness_scores_each_agent_of_a_batch_as_alone(tmp_path):
+    """The probe's batched objective on a finished tiny run: each agent of the batch gets
+    the value it gets alone (one batched rollout must not mix agents or their etas), at the
+    run's beta and on the mean model."""
+    from experiments.line9_flatness import probe
+    from gp_rhc.config import load_config
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    # b = H = 5: the constraint binds, so L^(o) reads J_u as well as J_r
+    run(load_config("tests/fixtures/tiny.toml", b=5.0, ledger={"oracle": False}), out)
+    result, line9 = probe(out)
+    assert len(result.values) == len(result.mean_values) == 8
+    assert result.values != result.mean_values  # beta = 1 and the mean model differ
+    noise = CommonNoise.draw(line9.algo.task, 8, torch.Generator().manual_seed(5))
+    theta = line9.algo.policy.vector()
+    agents = torch.stack([theta, torch.zeros_like(theta)])
+    for beta, values in ((line9.algo.beta, result.values), (0.0, result.mean_values)):
+        for k in range(2):
+            alone = line9.values(agents[k : k + 1], beta, noise)[0]
+            assert alone == pytest.approx(values[k], abs=1e-9)
