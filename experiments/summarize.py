@@ -7,7 +7,8 @@ and 95% interval over seeds), the fitted log-log slope of R_T, the last three ep
 robust reward and robust violation, the share of the last five episodes whose played
 pair violated the constraint (J_u < b), the mean coverage of the new transitions, the
 oracle's robust reward, the wall time of a run, and for each lemma the share of the
-audited episodes in which it held; for runs of 50 episodes or more, the rates table
+audited episodes in which it held; where the runs record it, the share of episodes whose
+line 9 was flat in the agent (``line9_zero_gap``); for runs of 50 episodes or more, the rates table
 (measured exponents of R_T and V_T against thm:1's, ``gp_rhc.rates``) and each series'
 planner error. Every number is read from the runs' files.
 """
@@ -106,6 +107,39 @@ def oracle_provenance(summaries: list[dict]) -> str:
         return "pi*: none solved."
     runs = [f"{what} ({n} run{'s' if n != 1 else ''})" for what, n in found.items()]
     return "pi*: " + "; ".join(runs) + "."
+
+
+FLAT_TOL = 0.02  # line 9 is flat where the planned agent beats the zero agent by <= this x H
+
+
+def flatness_section(runs) -> list[str]:
+    """Per series, the share of episodes whose line 9 was flat in the agent: the planned
+    agent's L^(o) at most ``FLAT_TOL`` H above the zero agent's (``line9_zero_gap``;
+    theory/README.md, choice 55), and the median gap. Empty where no run has the column
+    (runs of an earlier version, or a planner that does not record it)."""
+    if not any(r.rows and r.rows[0].get("line9_zero_gap", "") != "" for r in runs):
+        return []
+    lines = [
+        "",
+        f"Line 9 against the zero agent: the share of episodes whose planned agent's L^(o) "
+        f"was at most {FLAT_TOL:g} H above the zero agent's (line 9 flat in the agent: "
+        "its maximiser is arbitrary), over the episodes that recorded it, and the median "
+        "gap (`line9_zero_gap`).",
+        "",
+        "| series | episodes | line 9 flat | median gap |",
+        "|---|---|---|---|",
+    ]
+    for label, group in group_runs(runs).items():
+        flat, gaps = 0, []
+        for run in group:
+            for row in run.rows:
+                if row.get("line9_zero_gap", "") != "":
+                    gaps.append(float(row["line9_zero_gap"]))
+                    flat += gaps[-1] <= FLAT_TOL * run.task.horizon
+        share = f"{100 * flat / len(gaps):.0f}%" if gaps else "unknown"
+        median = f"{np.median(gaps):.3g}" if gaps else "unknown"
+        lines.append(f"| {label} | {len(gaps)} | {share} | {median} |")
+    return lines
 
 
 def rates_section(runs) -> list[str]:
@@ -220,6 +254,7 @@ def summarize(path: str | Path) -> str:
     lines.append("|---|" + "---|" * len(LEMMAS))
     for label, shares in audits:
         lines.append(f"| {label} | " + " | ".join(shares[k] for k in LEMMAS) + " |")
+    lines += flatness_section(runs)
     if any(len(r.rows) >= 50 for r in runs):  # long enough for a rate
         lines += ["", *rates_section(runs)]
     lengths = sorted({len(r.rows) for r in runs})

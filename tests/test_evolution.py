@@ -250,3 +250,52 @@ def test_the_evolution_planner_refuses_a_non_vectorised_agent_at_load_time():
     for flag in ("keep_best", "fresh_noise", "eta_floor"):
         with pytest.raises(ValueError, match=f"planner.options.{flag}"):
             load_config(tiny, planner={"kind": "evolution", "options": {flag: "yes"}})
+
+
+@pytest.mark.parametrize("kind", ["gradient", "evolution"])
+def test_line9_zero_gap_is_the_planned_agent_over_the_zero_agent_at_line_9s_end(kind):
+    """The ledger's ``line9_zero_gap``: program.combine of J_pair for the planned agent
+    minus the same for the zero agent, with line 9's final adversary and etas on the
+    plan's noise, as copied when line 9 returns (line 10 moves the adversary after it).
+    Reference: sequential rollouts (J_pair) of the copies, not the batched objective."""
+    import copy
+
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import world
+
+    task, cfg, model = world()
+    options = {"rounds": 4, "pairs": 2} if kind == "evolution" else {}
+    config = cfg.planner.__class__(kind=kind, particles=4, iters=10, options=options)
+    planner = make_planner(task, config, torch.Generator().manual_seed(0))
+    problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), torch.Generator())
+    seen = {}
+    solve9 = planner.line9
+
+    def line9(program, hm, policy, opponent, budget):
+        out = solve9(program, hm, policy, opponent, budget)
+        seen.update(program=program, hm=hm, noise=hm.noise)
+        seen["players"] = copy.deepcopy((policy, opponent, planner.etas["line9"]))
+        return out
+
+    planner.line9 = line9
+    agent, adversary = agent_policy(task), adversary_policy(task)
+    agent.set_vector(torch.tensor([-1.0, -1.0], dtype=torch.float64))
+    result = planner.plan(problem, agent, adversary)
+    policy, opponent, etas = seen["players"]
+    assert not torch.equal(opponent.vector(), adversary.vector())  # line 10 moved it after
+    zero = copy.deepcopy(policy)
+    zero.set_vector(torch.zeros_like(policy.vector()))
+    hm = seen["hm"]
+    hm.noise = seen["noise"]
+    with torch.no_grad():
+        L = [
+            float(
+                seen["program"].combine(
+                    *(J.value for J in hm.J_pair(p, opponent, etas["eta_r"], etas["eta_u"]))
+                )
+            )
+            for p in (policy, zero)
+        ]
+    assert result.diagnostics["line9_zero_gap"] == pytest.approx(L[0] - L[1], abs=1e-9)
+    assert abs(L[0] - L[1]) > 1e-3  # a case where the agent matters, so the sign is seen

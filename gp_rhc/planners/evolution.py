@@ -137,6 +137,7 @@ class EvolutionPlanner(GradientPlayPlanner):
             "line9_rounds",
             "line9_L",
             "line9_seconds",
+            "line9_zero_gap",
             *(("line9_kept",) if keep_best else ()),
             *(("line9_eta_floored",) if eta_floor else ()),
             "line10_iters",

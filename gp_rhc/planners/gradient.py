@@ -10,6 +10,7 @@ import math
 
 import torch
 
+from gp_rhc.evolution import hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
@@ -34,7 +35,7 @@ class GradientPlayPlanner:
         exact_options: the exact planner's options for that measurement.
     """
 
-    diagnostic_columns = ("line9_iters", "line9_L", "line10_iters", "line10_L")
+    diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
 
     def __init__(
         self,
@@ -78,6 +79,7 @@ class GradientPlayPlanner:
         budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
         program9, opponent = self.line9_program(problem, adversary)
         diagnostics = self.line9(program9, hm, policy, opponent, budget)
+        diagnostics["line9_zero_gap"] = self.zero_gap(program9, hm, policy, opponent)
         program10 = line10(problem.weight, problem.b, v.objective, c.eta_mode)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
         diagnostics.update(line10_iters=r10.iterations, line10_L=r10.objective)
@@ -113,6 +115,20 @@ class GradientPlayPlanner:
         """Line 9 by gradient play, in place; its ledger columns."""
         r9 = solve(program, hm, policy, opponent, self.etas["line9"], **budget)
         return {"line9_iters": r9.iterations, "line9_L": r9.objective}
+
+    def zero_gap(self, program, hm: HallucinatedModel, policy: BoxPolicy, opponent) -> float:
+        """Line 9's objective L^(o) (eqn:opt_def) of the planned agent minus the zero
+        agent's (every parameter 0), both at line 9's final adversary and etas on the
+        plan's noise. About 0 (or below) where line 9 is flat in the agent: the
+        hallucinated control attains the value whatever the agent does, and line 9's
+        maximiser is arbitrary (theory/README.md, choice 55). No random draw is made."""
+        etas = self.etas["line9"]
+        eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
+        theta = policy.vector()
+        objective = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
+        with torch.no_grad():
+            planned, zero = objective(torch.stack([theta, torch.zeros_like(theta)]))
+        return float(planned - zero)
 
     def solve_error(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
         """Line 9's solve error on this model: the exact planner's max-min value over its
