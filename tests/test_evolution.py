@@ -257,7 +257,7 @@ def test_line9_zero_gap_is_the_planned_agent_over_the_zero_agent_at_line_9s_end(
     """The ledger's ``line9_zero_gap``: program.combine of J_pair for the planned agent
     minus the same for the zero agent, with line 9's final adversary and etas on the
     plan's noise, as copied when line 9 returns (line 10 moves the adversary after it).
-    Reference: sequential rollouts (J_pair) of the copies, not the batched objective."""
+    Reference: the batched population objective on the copies, not J_pair's rollouts."""
     import copy
 
     from gp_rhc.algorithms.variants import variant
@@ -284,18 +284,34 @@ def test_line9_zero_gap_is_the_planned_agent_over_the_zero_agent_at_line_9s_end(
     result = planner.plan(problem, agent, adversary)
     policy, opponent, etas = seen["players"]
     assert not torch.equal(opponent.vector(), adversary.vector())  # line 10 moved it after
-    zero = copy.deepcopy(policy)
-    zero.set_vector(torch.zeros_like(policy.vector()))
     hm = seen["hm"]
     hm.noise = seen["noise"]
+    objective = hallucinated_objective(
+        hm, policy, opponent, etas["eta_r"], etas["eta_u"], seen["program"]
+    )
+    theta = policy.vector()
     with torch.no_grad():
-        L = [
-            float(
-                seen["program"].combine(
-                    *(J.value for J in hm.J_pair(p, opponent, etas["eta_r"], etas["eta_u"]))
-                )
-            )
-            for p in (policy, zero)
-        ]
+        L = [float(x) for x in objective(torch.stack([theta, torch.zeros_like(theta)]))]
     assert result.diagnostics["line9_zero_gap"] == pytest.approx(L[0] - L[1], abs=1e-9)
     assert abs(L[0] - L[1]) > 1e-3  # a case where the agent matters, so the sign is seen
+
+
+def test_line9_zero_gap_is_recorded_for_a_non_vectorised_agent():
+    """The MLP agent (gradient play only; the batched objective refuses it) gets its gap
+    too: a finite number, and exactly 0 where the planned agent is the zero agent."""
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.hallucination import HallucinatedModel
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import world
+
+    task, cfg, model = world()
+    config = cfg.planner.__class__(kind="gradient", particles=4, iters=3, policy="mlp")
+    planner = make_planner(task, config, torch.Generator().manual_seed(0))
+    problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), torch.Generator())
+    agent = agent_policy(task, "mlp")
+    result = planner.plan(problem, agent, adversary_policy(task))
+    assert math.isfinite(result.diagnostics["line9_zero_gap"])
+    agent.set_vector(torch.zeros_like(agent.vector()))
+    program, opponent = planner.line9_program(problem, adversary_policy(task))
+    hm = HallucinatedModel(task, model, 1.5, CommonNoise.draw(task, 4, torch.Generator()))
+    assert planner.zero_gap(program, hm, agent, opponent) == 0.0

@@ -6,11 +6,11 @@ warm-starts them, like the played pair, from the previous episode's solution.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
 
-from gp_rhc.evolution import hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
@@ -121,14 +121,18 @@ class GradientPlayPlanner:
         agent's (every parameter 0), both at line 9's final adversary and etas on the
         plan's noise. About 0 (or below) where line 9 is flat in the agent: the
         hallucinated control attains the value whatever the agent does, and line 9's
-        maximiser is arbitrary (theory/README.md, choice 55). No random draw is made."""
+        maximiser is arbitrary (theory/README.md, choice 55). Any policy class; no
+        random draw is made."""
         etas = self.etas["line9"]
         eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
-        theta = policy.vector()
-        objective = hallucinated_objective(hm, policy, opponent, eta_r, eta_u, program)
+        zero = copy.deepcopy(policy)
+        zero.set_vector(torch.zeros_like(policy.vector()))
         with torch.no_grad():
-            planned, zero = objective(torch.stack([theta, torch.zeros_like(theta)]))
-        return float(planned - zero)
+            planned, at_zero = (
+                float(program.combine(*(J.value for J in hm.J_pair(p, opponent, eta_r, eta_u))))
+                for p in (policy, zero)
+            )
+        return planned - at_zero
 
     def solve_error(self, problem: PlanningProblem, policy: BoxPolicy) -> float:
         """Line 9's solve error on this model: the exact planner's max-min value over its
