@@ -142,3 +142,23 @@ def test_line9_flatness_scores_each_agent_of_a_batch_as_alone(tmp_path):
         for k in range(2):
             alone = line9.values(agents[k : k + 1], beta, noise)[0]
             assert alone == pytest.approx(values[k], abs=1e-9)
+
+
+def test_wall_times_of_a_folder_copied_without_its_file_times_are_refused(tmp_path):
+    """Every file at one time (a plain ``cp -r``): pair 1 would be ready 50 s before the
+    run's start, which no run does; and records out of order (pair 2 ready before pair
+    1) are refused too."""
+    (tmp_path / "played").mkdir()
+    (tmp_path / "episodes.csv").write_text("episode,seconds\n1,50\n2,40\n")
+    (tmp_path / "config.json").write_text("{}")
+    os.utime(tmp_path / "config.json", (1000, 1000))
+    for t, end in ((1, 1000), (2, 1000)):
+        path = tmp_path / "played" / f"episode_{t:04d}.json"
+        path.write_text("{}")
+        os.utime(path, (end, end))
+    with pytest.raises(ValueError, match="copied without them"):
+        ready_seconds(tmp_path, 2)
+    os.utime(tmp_path / "played" / "episode_0001.json", (1400, 1400))
+    os.utime(tmp_path / "played" / "episode_0002.json", (1380, 1380))  # 340 < 350
+    with pytest.raises(ValueError, match="not a run's"):
+        ready_seconds(tmp_path, 2)

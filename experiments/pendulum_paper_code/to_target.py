@@ -89,13 +89,23 @@ def ready_seconds(folder: Path, episodes: int) -> list[float]:
     ``config.json`` is written as the run starts, ``played/episode_T.json`` as episode T
     ends, and the ledger's ``seconds`` of episode T span its play, its evaluation and the
     planning of the next pair, so pair T was ready at the record's time minus them. A run
-    resumed after a stop counts the stop too."""
+    resumed after a stop counts the stop too.
+
+    Raises:
+        ValueError: the file times cannot be a run's (a time before the run's start, or
+            a pair ready before the one before it): the folder was copied without them.
+    """
     rows = ledger_episodes(folder)
     start = (folder / "config.json").stat().st_mtime
     out = []
     for t in range(1, episodes + 1):
         end = (folder / "played" / f"episode_{t:04d}.json").stat().st_mtime
         out.append(end - float(rows[t]["seconds"]) - start)
+        if out[-1] < 0 or (len(out) > 1 and out[-1] < out[-2]):
+            raise ValueError(
+                f"{folder}: the file times are not a run's (pair {t} ready "
+                f"{out[-1]:.0f} s after the start): copied without them? (cp -a keeps them)"
+            )
     return out
 
 
@@ -106,7 +116,10 @@ def our_row(folder: Path, starts: int) -> dict:
     cfg = read_run_config(folder)
     warmup = cfg.warmup_episodes * make(cfg.task, **cfg.task_options).horizon
     means = over_starts(folder, starts, with_next=False)
-    ready = ready_seconds(folder, len(means))
+    try:
+        ready, ran = ready_seconds(folder, len(means)), None
+    except ValueError:  # file times lost: wall times unknown, the rest still holds
+        ready, ran = ["unknown"] * len(means), "unknown s (file times lost in a copy)"
     hit = next(
         (
             t
@@ -116,15 +129,16 @@ def our_row(folder: Path, starts: int) -> dict:
         None,
     )
     last = means[-1] if means else None
-    ran = max(p.stat().st_mtime for p in (folder / "played").iterdir())
+    if ran is None:
+        end = max(p.stat().st_mtime for p in (folder / "played").iterdir())
+        ran = f"{end - (folder / 'config.json').stat().st_mtime:.0f} s"
     return {
         "run": folder.name,
         "episodes": None if hit is None else hit + 1,
         "transitions": None if hit is None else warmup + STEPS * (hit + 1),
         "seconds": None if hit is None else ready[hit],
         "level": "-" if last is None else f"{last['reward']:.0f} / {last['cost']:.0f} (last)",
-        "ran": f"{warmup + STEPS * len(means)} transitions, "
-        f"{ran - (folder / 'config.json').stat().st_mtime:.0f} s",
+        "ran": f"{warmup + STEPS * len(means)} transitions, {ran}",
     }
 
 
@@ -150,7 +164,8 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for row in rows:
         to = "not reached" if row["transitions"] is None else f"{row['transitions']:,}"
-        secs = "-" if row["seconds"] is None else f"{row['seconds']:.0f} s"
+        secs = row["seconds"]
+        secs = "-" if secs is None else secs if isinstance(secs, str) else f"{secs:.0f} s"
         print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} |")
 
 
