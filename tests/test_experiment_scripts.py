@@ -44,18 +44,24 @@ def test_the_published_rows_agree_with_a_plain_loop():
     assert row["episodes"] == want and row["transitions"] == 200 * want
 
 
+def planted_run(folder, ends: tuple[float, float]) -> None:
+    """A run folder started at 1000 s whose episodes 1 and 2 (50 and 40 s in the ledger)
+    wrote their records at the times ``ends``."""
+    (folder / "played").mkdir(exist_ok=True)
+    (folder / "config.json").write_text("{}")
+    (folder / "episodes.csv").write_text("episode,seconds\n1,50\n2,40\n")
+    os.utime(folder / "config.json", (1000, 1000))
+    for t, end in enumerate(ends, 1):
+        path = folder / "played" / f"episode_{t:04d}.json"
+        path.write_text("{}")
+        os.utime(path, (end, end))
+
+
 def test_each_pair_is_ready_when_its_episode_starts(tmp_path):
     """The run starts at 1000 s; the warm-up's plan ends at 1300, episode 1 (50 s of play
     and the next plan) at 1350, episode 2 (40 s) at 1390: pairs 1 and 2 were ready 300
     and 350 s into the run."""
-    (tmp_path / "played").mkdir()
-    (tmp_path / "config.json").write_text("{}")
-    (tmp_path / "episodes.csv").write_text("episode,seconds\n1,50\n2,40\n")
-    os.utime(tmp_path / "config.json", (1000, 1000))
-    for t, end in ((1, 1350), (2, 1390)):
-        path = tmp_path / "played" / f"episode_{t:04d}.json"
-        path.write_text("{}")
-        os.utime(path, (end, end))
+    planted_run(tmp_path, (1350, 1390))
     assert ready_seconds(tmp_path, 2) == pytest.approx([300.0, 350.0])
 
 
@@ -148,17 +154,9 @@ def test_wall_times_of_a_folder_copied_without_its_file_times_are_refused(tmp_pa
     """Every file at one time (a plain ``cp -r``): pair 1 would be ready 50 s before the
     run's start, which no run does; and records out of order (pair 2 ready before pair
     1) are refused too."""
-    (tmp_path / "played").mkdir()
-    (tmp_path / "episodes.csv").write_text("episode,seconds\n1,50\n2,40\n")
-    (tmp_path / "config.json").write_text("{}")
-    os.utime(tmp_path / "config.json", (1000, 1000))
-    for t, end in ((1, 1000), (2, 1000)):
-        path = tmp_path / "played" / f"episode_{t:04d}.json"
-        path.write_text("{}")
-        os.utime(path, (end, end))
+    planted_run(tmp_path, (1000, 1000))
     with pytest.raises(ValueError, match="copied without them"):
         ready_seconds(tmp_path, 2)
-    os.utime(tmp_path / "played" / "episode_0001.json", (1400, 1400))
-    os.utime(tmp_path / "played" / "episode_0002.json", (1380, 1380))  # 340 < 350
+    planted_run(tmp_path, (1400, 1380))  # pair 2 ready at 340 s, pair 1 at 350
     with pytest.raises(ValueError, match="not a run's"):
         ready_seconds(tmp_path, 2)
