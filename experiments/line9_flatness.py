@@ -170,9 +170,13 @@ def main() -> None:
     for path in args.folders:
         for run in load_runs(path):
             if not run.ended:
-                skipped.append(run.progress)
+                skipped.append(f"{run.progress}, not ended")
                 continue
-            result, line9 = probe(run.folder)
+            try:
+                result, line9 = probe(run.folder)
+            except TypeError as err:  # an agent class the batched objective cannot vary
+                skipped.append(f"{run.folder.name} ({err})")
+                continue
             probes.append(result)
             others = ", ".join(f"{x:.1f}" for x in result.values[2:])
             mean_others = ", ".join(f"{x:.1f}" for x in result.mean_values[2:])
@@ -190,7 +194,7 @@ def main() -> None:
             if args.draws:
                 print_draws(line9)
     if not probes:
-        raise SystemExit(f"no ended run to probe (not ended: {', '.join(skipped) or 'none'})")
+        raise SystemExit(f"no run to probe (skipped: {', '.join(skipped) or 'none'})")
     tol = args.tol
     print(
         f"\n| series | runs | line 9 flat (a probe agent within {tol:g} H) | planned agent "
@@ -207,7 +211,7 @@ def main() -> None:
             f"{sum(p.below_zero_on_mean() for p in group)}/{k} | {gap:.2f} |"
         )
     if skipped:
-        print(f"\nNot probed, not ended (no summary.json): {', '.join(skipped)}")
+        print(f"\nNot probed: {', '.join(skipped)}")
 
 
 if __name__ == "__main__":
