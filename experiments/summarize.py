@@ -117,7 +117,7 @@ def flatness_section(runs) -> list[str]:
     agent's L^(o) at most ``FLAT_TOL`` H above the zero agent's (``line9_zero_gap``;
     theory/README.md, choice 55), and the median gap. Empty where no run has the column
     (runs of an earlier version, or a planner that does not record it)."""
-    if not any(r.rows and r.rows[0].get("line9_zero_gap", "") != "" for r in runs):
+    if not any(row.get("line9_zero_gap", "") != "" for r in runs for row in r.rows):
         return []
     lines = [
         "",

@@ -143,15 +143,15 @@ def test_a_legend_under_the_axes_never_collapses_the_layout():
 
 
 def test_the_flatness_table_counts_episodes_within_tol_h_of_the_zero_agent():
-    """Planted rows of two runs of an H = 5 task (tolerance 0.02 H = 0.1): gaps 0.05, 0.2,
-    -0.3 and a blank (an episode of an earlier version), then 0.1: flat where the gap is
-    at most 0.1, so 3 of 4 recorded episodes (75%), median gap 0.075. Runs that record
-    no gap get no table."""
+    """Planted rows of two runs of an H = 5 task (tolerance 0.02 H = 0.1), each resumed
+    from an earlier version (a blank first row): gaps 0.05, 0.2, -0.3, then 0.1; flat
+    where the gap is at most 0.1, so 3 of 4 recorded episodes (75%), median gap 0.075.
+    Runs that record no gap get no table."""
     from gp_rhc.plotting import RunData
     from tests.test_runner import summarize_module
 
     cfg = {"task": "rkhs", "task_options": {"horizon": 5}, "algorithm": "rhc_ucrl"}
-    gaps = (["0.05", "0.2", "-0.3", ""], ["0.1"])
+    gaps = (["", "0.05", "0.2", "-0.3"], ["", "0.1"])  # resumed runs: row 1 predates it
     runs = [
         RunData(Path(f"s{k}"), cfg, [{"line9_zero_gap": g} for g in gs])
         for k, gs in enumerate(gaps)
