@@ -31,7 +31,6 @@ Run: ``python experiments/line9_flatness.py FOLDER [FOLDER ...] [--tol 0.02] [--
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +40,7 @@ import torch
 from gp_rhc.evolution import hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners import PlanningProblem
-from gp_rhc.plotting import load_runs
+from gp_rhc.plotting import load_runs, series_of
 
 RANDOM_AGENTS, RANDOM_SCALE = 6, 0.3
 
@@ -105,8 +104,7 @@ class Line9:
         """L^(o) of each agent ([k, p] parameter vectors) on ``noise`` at ``beta``."""
         algo = self.algo
         hm = HallucinatedModel(algo.task, self.posterior, beta, noise, mean_only=beta == 0.0)
-        eta = self.etas
-        eta_r, eta_u = (eta["eta"], eta["eta"]) if "eta" in eta else (eta["eta_r"], eta["eta_u"])
+        eta_r, eta_u = self.program.eta_pair(self.etas)
         objective = hallucinated_objective(
             hm, algo.policy, self.opponent, eta_r, eta_u, self.program
         )
@@ -152,11 +150,6 @@ def print_draws(line9: Line9) -> None:
             f"{float(small.median()):.1f} (min {float(small.min()):.1f}, max "
             f"{float(small.max()):.1f}); 200 starts {values[-1]:.1f}"
         )
-
-
-def series_of(run: str) -> str:
-    """A run folder's series: its name without the seed (``..._s3`` -> ``...``)."""
-    return re.sub(r"_s\d+$", "", run)
 
 
 def main() -> None:

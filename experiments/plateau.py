@@ -15,12 +15,11 @@ sweep's ``out``; every run folder in it, as the figures read them).
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from gp_rhc.plotting import load_runs
+from gp_rhc.plotting import load_runs, series_of
 
 
 @dataclass
@@ -88,11 +87,6 @@ def judge_runs(folder: Path, window: int, tol: float) -> tuple[list[Change], lis
         else:
             unfinished.append(run.progress)
     return changes, unfinished
-
-
-def series_of(run: str) -> str:
-    """A run folder's series: its name without the seed (``..._s3`` -> ``...``)."""
-    return re.sub(r"_s\d+$", "", run)
 
 
 def main() -> None:

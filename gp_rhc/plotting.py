@@ -28,6 +28,7 @@ import csv
 import functools
 import json
 import math
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,6 +129,11 @@ def load_runs(
         for r in runs:
             r.cfg = {**r.cfg, "label": f"{r.cfg['task']}/{r.label}"}
     return runs
+
+
+def series_of(run: str) -> str:
+    """A run folder's series: its name without the seed (``..._s3`` -> ``...``)."""
+    return re.sub(r"_s\d+$", "", run)
 
 
 def group_runs(runs: list[RunData]) -> dict:

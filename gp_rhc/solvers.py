@@ -254,6 +254,11 @@ class Program:
         """The etas' keys: ``["eta"]`` (joint) or ``["eta_r", "eta_u"]``."""
         return ["eta"] if self.joint else ["eta_r", "eta_u"]
 
+    def eta_pair(self, etas: dict) -> tuple:
+        """(the eta of J_r, the eta of J_u) from ``etas``: the joint eta twice, or eta_r
+        and eta_u."""
+        return (etas["eta"],) * 2 if self.joint else (etas["eta_r"], etas["eta_u"])
+
     def eta_objective(self, name: str) -> str:
         """The objective an eta follows: L (joint), else J_r for eta_r and J_u for eta_u."""
         return "L" if self.joint else {"eta_r": "J_r", "eta_u": "J_u"}[name]

@@ -160,7 +160,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         t0 = time.perf_counter()
         rounds = self.first_rounds if self.plans == 0 and self.first_rounds else self.rounds
         etas = self.etas["line9"]
-        eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
+        eta_r, eta_u = program.eta_pair(etas)
         inner = dataclasses.replace(program, line=10)  # pi held: min_pibar max_eta L^(o)
         es = ESAscent(policy.vector(), self.generator, self.pairs, self.sigma, self.es_lr)
         warm = best = self.snapshot(policy, opponent, etas) if self.keep_best else None

@@ -14,7 +14,7 @@ import torch
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
-from gp_rhc.solvers import line9, line10, solve
+from gp_rhc.solvers import evaluator, line9, line10, solve
 from gp_rhc.validation import require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
@@ -123,13 +123,11 @@ class GradientPlayPlanner:
         hallucinated control attains the value whatever the agent does, and line 9's
         maximiser is arbitrary (theory/README.md, choice 55). Any policy class; no
         random draw is made."""
-        etas = self.etas["line9"]
-        eta_r, eta_u = (etas["eta"],) * 2 if program.joint else (etas["eta_r"], etas["eta_u"])
         zero = copy.deepcopy(policy)
         zero.set_vector(torch.zeros_like(policy.vector()))
         with torch.no_grad():
             planned, at_zero = (
-                float(program.combine(*(J.value for J in hm.J_pair(p, opponent, eta_r, eta_u))))
+                float(evaluator(hm, p, opponent, self.etas["line9"], program)()["L"].value)
                 for p in (policy, zero)
             )
         return planned - at_zero
