@@ -529,15 +529,8 @@ def floor_etas(hm, policy, adversary, etas: dict, program: Program, now: dict | 
 def select_restart(hm, runs, program: Program, lr=0.05, fresh_iters=40):
     """Choose among restarts without favouring the one whose inner solve failed.
 
-    Line 9 (max over pi of min over pibar): every candidate pi_r is scored against the
-    union of all restarts' adversaries, each pair with J_g taken over the union of the
-    restarts' etas ([`union_value`][gp_rhc.solvers.union_value]), and against a fresh
-    adversary that descends the program from the best of those (a best response in the
-    model); its score is the smallest of these values, and the largest score wins.
-    (Keeping "the largest final L", each restart scored against its own adversary, picks
-    the restart whose adversary failed.) Line 10 (pi fixed, min over pibar): the adversary
-    of smallest union value wins; line 9 with a held adversary (nominal): the pi of
-    largest union value.
+    Each restart is scored by [`restart_scores`][gp_rhc.solvers.restart_scores]; the
+    largest score wins on line 9, the smallest on line 10.
 
     Args:
         hm: the hallucinated model the restarts solved on.
@@ -547,38 +540,63 @@ def select_restart(hm, runs, program: Program, lr=0.05, fresh_iters=40):
         fresh_iters: the fresh best response's steps (0: none).
 
     Returns:
-        (result, (pi, adv, etas)) of the winner, with ``result.objective`` its score.
+        (result, (pi, adv, etas)) of the winner, with ``result.objective`` its score and
+        ``adv`` the adversary that attains it.
     """
-    eta_sets = [et for _, (_, _, et) in runs]
+    scored = restart_scores(hm, [state for _, state in runs], program, lr, fresh_iters)
+    pick = min if program.line == 10 else max
+    k = pick(range(len(runs)), key=lambda i: scored[i][0])
+    result, (pi, _, et) = runs[k]
+    result.objective, adv = scored[k]
+    return result, (pi, adv, et)
+
+
+def restart_scores(
+    hm, states: list[tuple], program: Program, lr: float = 0.05, fresh_iters: int = 40
+) -> list[tuple[float, BoxPolicy]]:
+    """Score candidate solutions of one program on one footing.
+
+    Line 9 (max over pi of min over pibar): every candidate pi_r is scored against the
+    union of all candidates' adversaries, each pair with J_g taken over the union of the
+    candidates' etas ([`union_value`][gp_rhc.solvers.union_value]), and against a fresh
+    adversary that descends the program from the best of those (a best response in the
+    model); its score is the smallest of these values. (Keeping "the largest final L",
+    each candidate scored against its own adversary, picks the one whose adversary
+    failed.) Line 10 (pi fixed, min over pibar), and line 9 with a held adversary
+    (nominal): each candidate's union value against its own adversary.
+
+    Args:
+        hm: the hallucinated model the candidates solved on.
+        states: per candidate, (pi, adv, etas).
+        program: the program the candidates solved.
+        lr: the fresh best response's step size.
+        fresh_iters: the fresh best response's steps (0: none).
+
+    Returns:
+        per candidate, (score, the adversary attaining it).
+    """
+    eta_sets = [et for _, _, et in states]
     if program.line == 10 or not program.adversary_moves:
-        scores = [union_value(hm, pi, adv, eta_sets, program) for _, (pi, adv, _) in runs]
-        pick = min if program.line == 10 else max
-        k = pick(range(len(runs)), key=scores.__getitem__)
-        result, state = runs[k]
-        result.objective = scores[k]
-        return result, state
-    advs = [adv for _, (_, adv, _) in runs]
+        return [(union_value(hm, pi, adv, eta_sets, program), adv) for pi, adv, _ in states]
+    advs = [adv for _, adv, _ in states]
     response = dataclasses.replace(program, line=10)  # the adversary's best response
-    best_k, best_score, best_adv = None, -math.inf, None
-    for k, (_, (pi, _, et)) in enumerate(runs):
+    scored = []
+    for pi, _, et in states:
         values = [union_value(hm, pi, adv, eta_sets, program) for adv in advs]
         j = min(range(len(advs)), key=values.__getitem__)
         if not fresh_iters:
-            if values[j] > best_score:
-                best_k, best_score, best_adv = k, values[j], advs[j]
+            scored.append((values[j], advs[j]))
             continue
         fresh_adv = copy.deepcopy(advs[j])
         fresh_etas = {name: copy.deepcopy(e) for name, e in et.items()}
         fresh = solve(
             response, hm, copy.deepcopy(pi), fresh_adv, fresh_etas, iters=fresh_iters, lr=lr
         )
-        score = min(values[j], fresh.objective)
-        if score > best_score:
-            best_k, best_score = k, score
-            best_adv = fresh_adv if fresh.objective < values[j] else advs[j]
-    result, (pi, _, et) = runs[best_k]
-    result.objective = best_score
-    return result, (pi, best_adv, et)
+        if fresh.objective < values[j]:
+            scored.append((fresh.objective, fresh_adv))
+        else:
+            scored.append((values[j], advs[j]))
+    return scored
 
 
 def _eta_mode(eta_mode: str) -> bool:

@@ -14,10 +14,11 @@ import torch
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
-from gp_rhc.solvers import evaluator, line9, line10, solve
-from gp_rhc.validation import require_int
+from gp_rhc.solvers import evaluator, line9, line10, restart_scores, solve
+from gp_rhc.validation import require_float, require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
+TIE_COLUMNS = ("line9_tie_gap", "line9_tie_tol", "line9_tie_break")
 
 
 class GradientPlayPlanner:
@@ -33,6 +34,9 @@ class GradientPlayPlanner:
             the exact planner on the same model (``line9_solve_error``; 1-D tasks and
             affine policies only). 0: never.
         exact_options: the exact planner's options for that measurement.
+        tie_break: > 0: break line 9's near-ties by the mean model (``tie_break``'s
+            method; theory/README.md, choice 59), with tolerance ``tie_break`` H / sqrt(t)
+            in plan t. 0: play line 9's solution, as Algorithm 1 reads.
     """
 
     diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
@@ -44,9 +48,13 @@ class GradientPlayPlanner:
         generator: torch.Generator,
         exact_every: int = 0,
         exact_options: dict | None = None,
+        tie_break: float = 0.0,
     ) -> None:
         self.task, self.config = task, config
         self.exact_every = require_int("planner.options.exact_every", exact_every, minimum=0)
+        self.tie_tol = require_float("planner.options.tie_break", tie_break, low=0.0)
+        if self.tie_tol:
+            self.diagnostic_columns = (*self.diagnostic_columns, *TIE_COLUMNS)
         self.exact = None
         self.plans = 0
         if self.exact_every:  # the solve error against the exact planner, every k-th solve
@@ -78,7 +86,10 @@ class GradientPlayPlanner:
         )
         budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
         program9, opponent = self.line9_program(problem, adversary)
+        start = copy.deepcopy(policy), copy.deepcopy(opponent)
         diagnostics = self.line9(program9, hm, policy, opponent, budget)
+        if self.tie_tol:
+            diagnostics.update(self.tie_break(program9, hm, policy, opponent, start, budget))
         diagnostics["line9_zero_gap"] = self.zero_gap(program9, hm, policy, opponent)
         program10 = line10(problem.weight, problem.b, v.objective, c.eta_mode)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
@@ -115,6 +126,47 @@ class GradientPlayPlanner:
         """Line 9 by gradient play, in place; its ledger columns."""
         r9 = solve(program, hm, policy, opponent, self.etas["line9"], **budget)
         return {"line9_iters": r9.iterations, "line9_L": r9.objective}
+
+    def tie_break(
+        self, program, hm: HallucinatedModel, policy: BoxPolicy, opponent, start, budget: dict
+    ) -> dict:
+        """Among line 9's near-maximisers, play the one best on the mean model, in place.
+
+        Line 9 asks for an argmax; where it is flat in the agent (choice 55) every agent
+        attains it and the choice among them is arbitrary. A second candidate solves line
+        9's program on the mean model (beta = 0, no hallucination) with the same budget,
+        from the same warm start ``start`` (the agent and opponent before line 9). Both
+        candidates are then scored on line 9's own objective at beta_t by
+        [`restart_scores`][gp_rhc.solvers.restart_scores] (each against both adversaries,
+        with each J over both eta sets, and a fresh best response). If the mean-model
+        agent's score is within eps_t = ``tie_break`` H / sqrt(t) of line 9's (t the plan's
+        index from 1), it is played: an eps_t-maximiser of line 9, which adds at most
+        sum_t eps_t <= 2 ``tie_break`` H sqrt(T) to optimism's step of the regret bound
+        (theory/README.md, choice 59). The opponent becomes the adversary that attains
+        the played agent's score (line 10's warm start); line 9's etas are kept.
+
+        Returns:
+            ledger columns: ``line9_tie_gap`` (line 9's score minus the mean-model agent's),
+            ``line9_tie_tol`` (eps_t) and ``line9_tie_break`` (1: the mean-model agent is
+            played; 0: line 9's). All NaN where the plan has no hallucination to break.
+        """
+        tol = self.tie_tol * self.task.horizon / math.sqrt(self.plans + 1)
+        if hm.mean_only:  # line 9 is already on the mean model
+            return dict.fromkeys(TIE_COLUMNS, math.nan)
+        mean = HallucinatedModel(self.task, hm.model, hm.beta, hm.noise, mean_only=True)
+        candidate, candidate_opponent = (copy.deepcopy(p) for p in start)
+        etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
+        solve(program, mean, candidate, candidate_opponent, etas, **budget)
+        states = [(policy, opponent, self.etas["line9"]), (candidate, candidate_opponent, etas)]
+        (planned, _), (at_mean, adv) = restart_scores(
+            hm, states, program, self.config.lr, self.config.iters
+        )
+        played = at_mean >= planned - tol
+        if played:
+            policy.set_vector(candidate.vector())
+            opponent.set_vector(adv.vector())
+        gap = planned - at_mean
+        return dict(line9_tie_gap=gap, line9_tie_tol=tol, line9_tie_break=float(played))
 
     def zero_gap(self, program, hm: HallucinatedModel, policy: BoxPolicy, opponent) -> float:
         """Line 9's objective L^(o) (eqn:opt_def) of the planned agent minus the zero
