@@ -112,33 +112,59 @@ def oracle_provenance(summaries: list[dict]) -> str:
 FLAT_TOL = 0.02  # line 9 is flat where the planned agent beats the zero agent by <= this x H
 
 
+def recorded(runs, key: str):
+    """(run, value) for every episode of ``runs`` that recorded ledger column ``key``."""
+    return [(run, float(row[key])) for run in runs for row in run.rows if row.get(key, "") != ""]
+
+
 def flatness_section(runs) -> list[str]:
     """Per series, the share of episodes whose line 9 was flat in the agent: the planned
     agent's L^(o) at most ``FLAT_TOL`` H above the zero agent's (``line9_zero_gap``;
     theory/README.md, choice 55), and the median gap. Empty where no run has the column
     (runs of an earlier version, or a planner that does not record it)."""
-    if not any(row.get("line9_zero_gap", "") != "" for r in runs for row in r.rows):
+    if not recorded(runs, "line9_zero_gap"):
         return []
     lines = [
         "",
         f"Line 9 against the zero agent: the share of episodes whose planned agent's L^(o) "
         f"was at most {FLAT_TOL:g} H above the zero agent's (line 9 flat in the agent: "
         "its maximiser is arbitrary), over the episodes that recorded it, and the median "
-        "gap (`line9_zero_gap`).",
+        "gap (`line9_zero_gap`; with the tie-break, the played agent's).",
         "",
         "| series | episodes | line 9 flat | median gap |",
         "|---|---|---|---|",
     ]
     for label, group in group_runs(runs).items():
-        flat, gaps = 0, []
-        for run in group:
-            for row in run.rows:
-                if row.get("line9_zero_gap", "") != "":
-                    gaps.append(float(row["line9_zero_gap"]))
-                    flat += gaps[-1] <= FLAT_TOL * run.task.horizon
-        share = f"{100 * flat / len(gaps):.0f}%" if gaps else "unknown"
+        seen = recorded(group, "line9_zero_gap")
+        flat = sum(gap <= FLAT_TOL * run.task.horizon for run, gap in seen)
+        share = f"{100 * flat / len(seen):.0f}%" if seen else "unknown"
+        median = f"{np.median([gap for _, gap in seen]):.3g}" if seen else "unknown"
+        lines.append(f"| {label} | {len(seen)} | {share} | {median} |")
+    return lines
+
+
+def tie_break_section(runs) -> list[str]:
+    """Per series, how often line 9's tie-break played the mean-model agent
+    (``line9_tie_break``; theory/README.md, choice 61) and the median of line 9's score
+    minus that agent's (``line9_tie_gap``). Empty where no run breaks ties."""
+    if not recorded(runs, "line9_tie_break"):
+        return []
+    lines = [
+        "",
+        "Line 9's tie-break (`planner.options.tie_break`): the share of plans that played "
+        "the mean-model agent (its line-9 score within tie_break H / sqrt(t) of line 9's "
+        "own solution), and the median of line 9's score minus the mean-model agent's "
+        "(negative: the mean-model agent scored higher on line 9's own objective).",
+        "",
+        "| series | plans | mean-model agent played | median gap |",
+        "|---|---|---|---|",
+    ]
+    for label, group in group_runs(runs).items():
+        played = [v for _, v in recorded(group, "line9_tie_break") if not np.isnan(v)]
+        gaps = [v for _, v in recorded(group, "line9_tie_gap") if not np.isnan(v)]
+        share = f"{100 * sum(played) / len(played):.0f}%" if played else "unknown"
         median = f"{np.median(gaps):.3g}" if gaps else "unknown"
-        lines.append(f"| {label} | {len(gaps)} | {share} | {median} |")
+        lines.append(f"| {label} | {len(played)} | {share} | {median} |")
     return lines
 
 
@@ -255,6 +281,7 @@ def summarize(path: str | Path) -> str:
     for label, shares in audits:
         lines.append(f"| {label} | " + " | ".join(shares[k] for k in LEMMAS) + " |")
     lines += flatness_section(runs)
+    lines += tie_break_section(runs)
     if any(len(r.rows) >= 50 for r in runs):  # long enough for a rate
         lines += ["", *rates_section(runs)]
     lengths = sorted({len(r.rows) for r in runs})

@@ -159,3 +159,19 @@ def test_the_flatness_table_counts_episodes_within_tol_h_of_the_zero_agent():
     lines = summarize_module().flatness_section(runs)
     assert "| rhc_ucrl | 4 | 75% | 0.075 |" in lines
     assert summarize_module().flatness_section([RunData(Path("s0"), cfg, [{"regret": "1"}])]) == []
+
+
+def test_the_tie_break_table_counts_plans_that_played_the_mean_model_agent():
+    """Planted rows: played 1, 0, 1 and a plan on the mean model (NaN); gaps 0.1, 2.0,
+    -0.5: 2 of 3 plans (67%), median gap 0.1. Runs without the column get no table."""
+    from gp_rhc.plotting import RunData
+    from tests.test_runner import summarize_module
+
+    cfg = {"task": "rkhs", "task_options": {"horizon": 5}, "algorithm": "rhc_ucrl"}
+    rows = [
+        {"line9_tie_break": b, "line9_tie_gap": g}
+        for b, g in (("1.0", "0.1"), ("0.0", "2.0"), ("1.0", "-0.5"), ("nan", "nan"))
+    ]
+    lines = summarize_module().tie_break_section([RunData(Path("s0"), cfg, rows)])
+    assert "| rhc_ucrl | 3 | 67% | 0.1 |" in lines
+    assert summarize_module().tie_break_section([RunData(Path("s0"), cfg, [{"regret": "1"}])]) == []

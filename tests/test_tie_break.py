@@ -1,5 +1,5 @@
 """Line 9's ties broken by the mean model (``planner.options.tie_break``; theory/README.md
-choice 59): the rule against planted scores, the candidate's independence of beta, and
+choice 61): the rule against planted scores, the candidate's independence of beta, and
 the option's errors."""
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ class GradientPlayPlanner:
             affine policies only). 0: never.
         exact_options: the exact planner's options for that measurement.
         tie_break: > 0: break line 9's near-ties by the mean model (``tie_break``'s
-            method; theory/README.md, choice 59), with tolerance ``tie_break`` H / sqrt(t)
+            method; theory/README.md, choice 61), with tolerance ``tie_break`` H / sqrt(t)
             in plan t. 0: play line 9's solution, as Algorithm 1 reads.
     """
 
@@ -142,7 +142,7 @@ class GradientPlayPlanner:
         agent's score is within eps_t = ``tie_break`` H / sqrt(t) of line 9's (t the plan's
         index from 1), it is played: an eps_t-maximiser of line 9, which adds at most
         sum_t eps_t <= 2 ``tie_break`` H sqrt(T) to optimism's step of the regret bound
-        (theory/README.md, choice 59). The opponent becomes the adversary that attains
+        (theory/README.md, choice 61). The opponent becomes the adversary that attains
         the played agent's score (line 10's warm start); line 9's etas are kept.
 
         Returns:
