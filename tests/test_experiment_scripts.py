@@ -160,3 +160,42 @@ def test_wall_times_of_a_folder_copied_without_its_file_times_are_refused(tmp_pa
     planted_run(tmp_path, (1400, 1380))  # pair 2 ready at 340 s, pair 1 at 350
     with pytest.raises(ValueError, match="not a run's"):
         ready_seconds(tmp_path, 2)
+
+
+def test_the_mean_model_task_steps_by_the_gp_mean_and_keeps_the_rest():
+    """Where the GP interpolates noise-free data of the true f, the twin's f equals the
+    true f at the data (to the GP's noise); away from the data it is the GP's own guess,
+    not the true f; reward and utility are the task's."""
+    from experiments.model_or_planner import mean_model_task
+    from tests.test_exact_planner import world
+
+    task, _, model = world()
+    twin = mean_model_task(task, model)
+    g = torch.Generator().manual_seed(3)  # world()'s own 12 data points
+    Z = task.sample_box(12, g)
+    s, a, abar = task.split(Z)
+    assert torch.allclose(twin.f(s, a, abar), task.f(s, a, abar), atol=1e-3)
+    far = task.sample_box(50, torch.Generator().manual_seed(11))
+    s, a, abar = task.split(far)
+    assert (twin.f(s, a, abar) - task.f(s, a, abar)).abs().max() > 1e-2
+    assert torch.equal(twin.r(s, a, abar), task.r(s, a, abar))
+
+
+def test_model_or_planner_scores_three_agents_of_a_finished_run(tmp_path):
+    """A finished tiny run: the probe's three agents get finite robust values on the true
+    f, and pi* is the run's own: its robust J_r on fresh noise is within 0.1 of the
+    ledger's mean over episodes (3.17; the initial agent's would read 2.82)."""
+    import math
+
+    from experiments.model_or_planner import probe
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    run(load_config("tests/fixtures/tiny.toml"), out)
+    result = probe(out, restarts=2, iters=5)
+    for key in ("played", "mean_optimum", "pi_star", "mean_optimum_on_mean"):
+        assert all(math.isfinite(x) for x in result[key]), key
+    with open(out / "episodes.csv") as f:
+        ledger = [float(row["oracle_J_r"]) for row in csv.DictReader(f)]
+    assert result["pi_star"][0] == pytest.approx(sum(ledger) / len(ledger), abs=0.1)

@@ -270,6 +270,16 @@ class ExactGPModel:
         """
         return self.predict_with(z)
 
+    def posterior_mean(self, z: torch.Tensor) -> torch.Tensor:
+        """The posterior mean mu_{t-1}(z) alone, [..., p]: ``predict``'s mean without the
+        variance's triangular solves (one kernel row per query, O(n d) instead of
+        O(n^2)). Differentiable in ``z``."""
+        zf, batch = check_query(z, self.input_dim), z.shape[:-1]
+        mean = self.prior_mean(zf)
+        if self.L is not None:
+            mean = mean + rows_times(self._data.cross.rows(zf), self.alpha)
+        return mean.reshape(*batch, self.output_dim)
+
     def predict_with(
         self,
         z: torch.Tensor,

@@ -42,6 +42,8 @@ def test_matches_gpytorch_exact_prediction(kernel):
         post = gp(zq.expand(P, 9, D))
     assert torch.allclose(mu, post.mean.T + mean_fn(zq), atol=1e-10)
     assert torch.allclose(sd, post.variance.clamp_min(0).sqrt().T, atol=1e-8)
+    batched = model.posterior_mean(zq.reshape(3, 3, D))  # the mean alone, any batch shape
+    assert torch.allclose(batched.reshape(9, P), post.mean.T + mean_fn(zq), atol=1e-10)
 
 
 @pytest.mark.parametrize(
@@ -113,6 +115,7 @@ def test_empty_model_predicts_the_prior():
     zq = torch.rand(3, D, dtype=torch.float64)
     mu, sd = model.predict(zq)
     assert torch.allclose(mu, mean_fn(zq)) and torch.allclose(sd, torch.full_like(sd, 2**0.5))
+    assert torch.allclose(model.posterior_mean(zq), mean_fn(zq))
     assert (model.information_gain == 0).all()
 
 
