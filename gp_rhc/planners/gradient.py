@@ -86,7 +86,7 @@ class GradientPlayPlanner:
         )
         budget = dict(iters=c.iters, lr=c.lr, restarts=c.restarts, generator=problem.generator)
         program9, opponent = self.line9_program(problem, adversary)
-        start = copy.deepcopy(policy), copy.deepcopy(opponent)
+        start = (copy.deepcopy(policy), copy.deepcopy(opponent)) if self.tie_tol else None
         diagnostics = self.line9(program9, hm, policy, opponent, budget)
         if self.tie_tol:
             diagnostics.update(self.tie_break(program9, hm, policy, opponent, start, budget))
@@ -135,8 +135,9 @@ class GradientPlayPlanner:
         Line 9 asks for an argmax; where it is flat in the agent (choice 55) every agent
         attains it and the choice among them is arbitrary. A second candidate solves line
         9's program on the mean model (beta = 0, no hallucination) with the same budget,
-        from the same warm start ``start`` (the agent and opponent before line 9). Both
-        candidates are then scored on line 9's own objective at beta_t by
+        from the same warm start ``start`` (copies of the agent and opponent made before
+        line 9; they become the candidate's). Both candidates are then scored on line 9's
+        own objective at beta_t by
         [`restart_scores`][gp_rhc.solvers.restart_scores] (each against both adversaries,
         with each J over both eta sets, and a fresh best response). If the mean-model
         agent's score is within eps_t = ``tie_break`` H / sqrt(t) of line 9's (t the plan's
@@ -154,7 +155,7 @@ class GradientPlayPlanner:
         if hm.mean_only:  # line 9 is already on the mean model
             return dict.fromkeys(TIE_COLUMNS, math.nan)
         mean = HallucinatedModel(self.task, hm.model, hm.beta, hm.noise, mean_only=True)
-        candidate, candidate_opponent = (copy.deepcopy(p) for p in start)
+        candidate, candidate_opponent = start
         etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
         solve(program, mean, candidate, candidate_opponent, etas, **budget)
         states = [(policy, opponent, self.etas["line9"]), (candidate, candidate_opponent, etas)]
