@@ -15,7 +15,7 @@ from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
 from gp_rhc.solvers import evaluator, line9, line10, restart_scores, solve
-from gp_rhc.validation import require_float, require_int
+from gp_rhc.validation import require_bool, require_float, require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
 TIE_COLUMNS = ("line9_tie_gap", "line9_tie_tol", "line9_tie_break")
@@ -37,9 +37,16 @@ class GradientPlayPlanner:
         tie_break: > 0: break line 9's near-ties by the mean model (``tie_break``'s
             method; theory/README.md, choice 61), with tolerance ``tie_break`` H / sqrt(t)
             in plan t. 0: play line 9's solution, as Algorithm 1 reads.
+        tie_break_iters: the mean-model candidate's gradient steps a plan (0: line 9's
+            ``iters``). Needs ``tie_break``.
+        tie_break_carry: the candidate starts each plan from its own previous solution
+            (kept across plans, and in the checkpoint) instead of from the played pair's
+            warm start, so its solve accumulates over the run. Needs ``tie_break``.
     """
 
     diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
+    tie_iters, tie_carry = 0, False  # defaults for planners pickled before these options
+    candidate: tuple[BoxPolicy, BoxPolicy] | None = None  # carried across plans
 
     def __init__(
         self,
@@ -49,10 +56,19 @@ class GradientPlayPlanner:
         exact_every: int = 0,
         exact_options: dict | None = None,
         tie_break: float = 0.0,
+        tie_break_iters: int = 0,
+        tie_break_carry: bool = False,
     ) -> None:
         self.task, self.config = task, config
         self.exact_every = require_int("planner.options.exact_every", exact_every, minimum=0)
         self.tie_tol = require_float("planner.options.tie_break", tie_break, low=0.0)
+        self.tie_iters = require_int("planner.options.tie_break_iters", tie_break_iters, 0)
+        self.tie_carry = require_bool("planner.options.tie_break_carry", tie_break_carry)
+        if (self.tie_iters or self.tie_carry) and not self.tie_tol:
+            raise ValueError(
+                "planner.options.tie_break_iters and tie_break_carry shape the tie-break's "
+                "candidate: set planner.options.tie_break > 0 too, or drop them"
+            )
         if self.tie_tol:
             self.diagnostic_columns = (*self.diagnostic_columns, *TIE_COLUMNS)
         self.exact = None
@@ -134,9 +150,11 @@ class GradientPlayPlanner:
 
         Line 9 asks for an argmax; where it is flat in the agent (choice 55) every agent
         attains it and the choice among them is arbitrary. A second candidate solves line
-        9's program on the mean model (beta = 0, no hallucination) with the same budget,
-        from the same warm start ``start`` (copies of the agent and opponent made before
-        line 9; they become the candidate's). Both candidates are then scored on line 9's
+        9's program on the mean model (beta = 0, no hallucination) with the same budget
+        (``tie_break_iters`` steps where set), from the same warm start ``start`` (copies
+        of the agent and opponent made before line 9; they become the candidate's), or,
+        with ``tie_break_carry``, from the candidate's own solution of the previous plan.
+        Both candidates are then scored on line 9's
         own objective at beta_t by
         [`restart_scores`][gp_rhc.solvers.restart_scores] (each against both adversaries,
         with each J over both eta sets, and a fresh best response). If the mean-model
@@ -156,8 +174,13 @@ class GradientPlayPlanner:
             return dict.fromkeys(TIE_COLUMNS, math.nan)
         mean = HallucinatedModel(self.task, hm.model, hm.beta, hm.noise, mean_only=True)
         candidate, candidate_opponent = start
+        if self.tie_carry and self.candidate is not None:
+            candidate, candidate_opponent = self.candidate
         etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
-        solve(program, mean, candidate, candidate_opponent, etas, **budget)
+        steps = dict(budget, iters=self.tie_iters or budget["iters"])
+        solve(program, mean, candidate, candidate_opponent, etas, **steps)
+        if self.tie_carry:
+            self.candidate = (copy.deepcopy(candidate), copy.deepcopy(candidate_opponent))
         states = [(policy, opponent, self.etas["line9"]), (candidate, candidate_opponent, etas)]
         (planned, _), (at_mean, adv) = restart_scores(
             hm, states, program, self.config.lr, self.config.iters
