@@ -5,6 +5,7 @@ the option's errors."""
 from __future__ import annotations
 
 import copy
+import io
 import math
 
 import pytest
@@ -96,3 +97,60 @@ def test_tie_break_errors_name_the_key():
     config = cfg.planner.__class__(kind="evolution", options={"tie_break": 0.1})
     with pytest.raises(ValueError, match=r"planner.options.*tie_break"):
         make_planner(task, config, torch.Generator().manual_seed(0))
+
+
+@pytest.fixture
+def candidate_solves(planted, monkeypatch):
+    """Record each mean-model solve of the candidate: (its starting agent, its iters)."""
+    starts = []
+    solve = gradient_module.solve
+
+    def spy(program, hm, policy, adversary, etas=None, **budget):
+        if hm.mean_only:
+            starts.append((policy.vector().clone(), budget["iters"]))
+        return solve(program, hm, policy, adversary, etas, **budget)
+
+    monkeypatch.setattr(gradient_module, "solve", spy)
+    return starts
+
+
+def test_a_carried_candidate_starts_from_its_own_last_solution(planted, candidate_solves):
+    """With ``tie_break_carry`` plan 2's candidate starts where plan 1's ended (also
+    after a round trip through a checkpoint), without it from the warm start (-1, -1)
+    that every plan here is handed; ``tie_break_iters`` is the candidate's budget, line
+    9's stays at ``iters`` = 30."""
+    task, cfg, model = world()
+    warm = torch.tensor([-1.0, -1.0], dtype=torch.float64)
+    for carry in (True, False):
+        candidate_solves.clear()
+        planted["gaps"] = [1.0, 1.0]  # outside the tolerance: line 9's agent is played
+        config = cfg.planner.__class__(
+            kind="gradient",
+            particles=4,
+            iters=30,
+            options={"tie_break": 0.1, "tie_break_iters": 45, "tie_break_carry": carry},
+        )
+        planner = make_planner(task, config, torch.Generator().manual_seed(0))
+        plan_once(planner, task, model)
+        first = planted["candidate"]
+        buffer = io.BytesIO()
+        torch.save(planner, buffer)
+        buffer.seek(0)
+        plan_once(torch.load(buffer, weights_only=False), task, model)
+        (start1, iters1), (start2, iters2) = candidate_solves
+        assert torch.equal(start1, warm) and iters1 == iters2 == 45
+        assert not torch.equal(first, warm)  # the candidate moved in plan 1
+        assert torch.equal(start2, first if carry else warm)
+
+
+def test_the_candidate_options_need_the_tie_break():
+    task, cfg, _ = world()
+    for options, key in [
+        ({"tie_break_iters": 50}, "tie_break_iters"),
+        ({"tie_break_carry": True}, "tie_break_carry"),
+        ({"tie_break": 0.1, "tie_break_carry": 1}, "planner.options.tie_break_carry"),
+        ({"tie_break": 0.1, "tie_break_iters": -1}, "planner.options.tie_break_iters"),
+    ]:
+        config = cfg.planner.__class__(kind="gradient", options=options)
+        with pytest.raises(ValueError, match=key):
+            make_planner(task, config, torch.Generator().manual_seed(0))
