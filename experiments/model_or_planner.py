@@ -27,7 +27,6 @@ Run: ``python experiments/model_or_planner.py FOLDER [FOLDER ...] [--restarts R]
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 from pathlib import Path
 
@@ -35,25 +34,13 @@ import torch
 
 from gp_rhc.config import read_run_config
 from gp_rhc.hallucination import CommonNoise
+from gp_rhc.oracles import mean_model_task
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import agent_policy
 from gp_rhc.runner import oracle_seed, robust_values, solve_pi_star
 from gp_rhc.seeding import generator
 
 EVAL_STREAM = 7  # the fresh noise of the true-f scoring (one draw, every agent alike)
-
-
-def mean_model_task(task, model):
-    """A copy of ``task`` whose f is the GP's posterior mean, f(s, a, abar) = s + mu(z)
-    ([`posterior_mean`][gp_rhc.models.exact.ExactGPModel.posterior_mean]); its reward,
-    utility, boxes, starts and noise are the task's."""
-    twin = copy.copy(task)
-
-    def f(s, a, abar):
-        return s + model.posterior_mean(torch.cat([s, a, abar], -1))
-
-    twin.f = f
-    return twin
 
 
 def probe(folder: Path, restarts: int | None, iters: int | None) -> dict:

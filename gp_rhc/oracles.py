@@ -28,6 +28,33 @@ from gp_rhc.solvers import Player, best_responses, check_program, play_round, re
 from gp_rhc.validation import require_int
 
 
+def mean_model_task(task, model):
+    """A copy of ``task`` whose f is a GP's posterior mean, f(s, a, abar) = s + mu(z), so
+    that the oracle's solve runs as if the model's mean were the world (certainty
+    equivalence). Its reward, utility, boxes, starts and noise are the task's.
+
+    Args:
+        task: the task.
+        model: a model with ``posterior_mean(z)``, z [..., input_dim] -> [..., state_dim]
+            ([`ExactGPModel.posterior_mean`][gp_rhc.models.exact.ExactGPModel.posterior_mean]).
+
+    Raises:
+        ValueError: the model has no ``posterior_mean``.
+    """
+    if not callable(getattr(model, "posterior_mean", None)):
+        raise ValueError(
+            f"the mean-model task needs a model with posterior_mean (model.kind = "
+            f"'exact'); {type(model).__name__} has none"
+        )
+    twin = copy.copy(task)
+
+    def f(s, a, abar):
+        return s + model.posterior_mean(torch.cat([s, a, abar], -1))
+
+    twin.f = f
+    return twin
+
+
 @dataclass
 class Oracle:
     """pi* with its robust reward and utility (best responses) and a feasibility flag.
@@ -78,6 +105,7 @@ def oracle_pi_star(
     generator: torch.Generator | None = None,
     grid_points: int = 17,
     es_rounds: int = 0,
+    score_iters: int = 200,
 ) -> Oracle:
     """The oracle pi* for eqn:opt in the class of ``policy`` on the true f.
 
@@ -94,7 +122,8 @@ def oracle_pi_star(
     with restarts and saturated-corner starts: the feasible one (robust J_u >= b -
     tolerance) of largest robust reward wins, else the least infeasible. ``es_rounds > 0``
     adds the candidates of [`es_candidates`][gp_rhc.oracles.es_candidates] (the
-    evolution planner's method on the true f; vectorised classes only).
+    evolution planner's method on the true f; vectorised classes only). ``score_iters``:
+    the scoring best responses' gradient steps.
     """
     check_program(task, penalty, b)
     gen = generator or torch.Generator().manual_seed(0)
@@ -134,7 +163,17 @@ def oracle_pi_star(
         members += [_with_vector(policy, th) for th in extra]
         sources += ["evolution"] * len(extra)
     return score_candidates(
-        task, members, adversary, b, noise, sources, br_restarts, gen, tolerance, grid_points
+        task,
+        members,
+        adversary,
+        b,
+        noise,
+        sources,
+        br_restarts,
+        gen,
+        tolerance,
+        grid_points,
+        score_iters,
     )
 
 

@@ -166,7 +166,7 @@ def test_the_mean_model_task_steps_by_the_gp_mean_and_keeps_the_rest():
     """Where the GP interpolates noise-free data of the true f, the twin's f equals the
     true f at the data (to the GP's noise); away from the data it is the GP's own guess,
     not the true f; reward and utility are the task's."""
-    from experiments.model_or_planner import mean_model_task
+    from gp_rhc.oracles import mean_model_task
     from tests.test_exact_planner import world
 
     task, _, model = world()

@@ -12,6 +12,8 @@ import pytest
 import torch
 
 from gp_rhc.algorithms.variants import variant
+from gp_rhc.hallucination import CommonNoise
+from gp_rhc.oracles import grid_candidates, mean_model_task, score_candidates
 from gp_rhc.planners import PlanningProblem, make_planner
 from gp_rhc.planners import gradient as gradient_module
 from gp_rhc.policies import adversary_policy, agent_policy
@@ -154,3 +156,61 @@ def test_the_candidate_options_need_the_tie_break():
         config = cfg.planner.__class__(kind="gradient", options=options)
         with pytest.raises(ValueError, match=key):
             make_planner(task, config, torch.Generator().manual_seed(0))
+
+
+@pytest.mark.parametrize("weight, start", [(5.0, (-1.0, -1.0)), (0.0, (1.0, 1.0))])
+def test_the_oracle_method_candidate_finds_the_mean_models_grid_optimum(planted, weight, start):
+    """``tie_break_method = "oracle"``: the candidate solves eqn:opt on the GP's mean
+    (``weight`` > 0; b = 0.4 binds on the mean, whose largest robust utility is about
+    0.5) or the reward alone (``weight`` = 0, RH-UCRL's line 9).
+    The reference is the exact parameter grid on the mean-model task (both players on a
+    17-point grid per parameter, refined), scored by the same best responses: the
+    candidate is within 0.05 of it, and feasible where the constraint counts. From a
+    warm start far from the optimum: (-1, -1) has nearly the best reward on the mean
+    (1.865) and robust utility 0.23 < b; (1, 1) is feasible with reward 1.68."""
+    task, cfg, model = world()
+    planted["gaps"] = [1.0]
+    options = {"tie_break": 0.1, "tie_break_iters": 100, "tie_break_method": "oracle"}
+    options["tie_break_restarts"] = 8
+    config = cfg.planner.__class__(
+        kind="gradient", particles=4, iters=30, restarts=2, options=options
+    )
+    planner = make_planner(task, config, torch.Generator().manual_seed(0))
+    b = 0.4
+    problem = PlanningProblem(
+        task, model, 1.5, weight, b, variant("rhc_ucrl"), torch.Generator().manual_seed(1)
+    )
+    agent, adversary = agent_policy(task), adversary_policy(task)
+    agent.set_vector(torch.tensor(start, dtype=torch.float64))
+    planner.plan(problem, agent, adversary)
+    twin = mean_model_task(task, model)
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(2))
+    b_ref = b if weight else 0.0
+    grid = grid_candidates(twin, agent_policy(task), adversary_policy(task), b_ref, noise)
+    members = []
+    for theta in [planted["candidate"], *grid]:
+        member = agent_policy(task)
+        member.set_vector(theta)
+        members.append(member)
+    g = torch.Generator().manual_seed(4)
+    reference = score_candidates(
+        twin, members[1:], adversary_policy(task), b_ref, noise, generator=g
+    )
+    g = torch.Generator().manual_seed(4)
+    found = score_candidates(twin, members[:1], adversary_policy(task), b_ref, noise, generator=g)
+    assert reference.feasible and found.feasible
+    if weight:  # the constraint binds: the reward alone would pick another agent
+        assert reference.unconstrained_reward > float(reference.robust_reward.value) + 0.05
+    assert float(found.robust_reward.value) >= float(reference.robust_reward.value) - 0.05
+    assert not torch.allclose(planted["candidate"], agent.vector())  # not line 9's agent
+
+
+def test_the_oracle_method_needs_a_model_with_a_posterior_mean():
+    """An ensemble has no posterior mean to plan on: the error names what is needed."""
+    task, cfg, model = world()
+
+    class NoMean:
+        pass
+
+    with pytest.raises(ValueError, match="posterior_mean"):
+        mean_model_task(task, NoMean())

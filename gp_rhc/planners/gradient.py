@@ -12,12 +12,14 @@ import math
 import torch
 
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
+from gp_rhc.oracles import mean_model_task, oracle_pi_star
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
 from gp_rhc.solvers import evaluator, line9, line10, restart_scores, solve
 from gp_rhc.validation import require_bool, require_float, require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
+TIE_METHODS = ("gradient", "oracle")  # how the tie-break's mean-model candidate is solved
 TIE_COLUMNS = ("line9_tie_gap", "line9_tie_tol", "line9_tie_break")
 
 
@@ -42,10 +44,17 @@ class GradientPlayPlanner:
         tie_break_carry: the candidate starts each plan from its own previous solution
             (kept across plans, and in the checkpoint) instead of from the played pair's
             warm start, so its solve accumulates over the run. Needs ``tie_break``.
+        tie_break_method: how the candidate is solved on the GP's mean: ``"gradient"``
+            (line 9's program by gradient play) or ``"oracle"`` (the oracle's method,
+            [`oracle_pi_star`][gp_rhc.oracles.oracle_pi_star], on the mean-model task;
+            theory/README.md, choice 63). Needs ``tie_break``.
+        tie_break_restarts: the oracle method's restarts (0: the planner's
+            ``restarts``). Needs ``tie_break_method = "oracle"``.
     """
 
     diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
-    tie_iters, tie_carry = 0, False  # defaults for planners pickled before these options
+    # defaults for planners pickled before these options
+    tie_iters, tie_carry, tie_method, tie_restarts = 0, False, "gradient", 0
     candidate: tuple[BoxPolicy, BoxPolicy] | None = None  # carried across plans
 
     def __init__(
@@ -58,16 +67,32 @@ class GradientPlayPlanner:
         tie_break: float = 0.0,
         tie_break_iters: int = 0,
         tie_break_carry: bool = False,
+        tie_break_method: str = "gradient",
+        tie_break_restarts: int = 0,
     ) -> None:
         self.task, self.config = task, config
         self.exact_every = require_int("planner.options.exact_every", exact_every, minimum=0)
         self.tie_tol = require_float("planner.options.tie_break", tie_break, low=0.0)
         self.tie_iters = require_int("planner.options.tie_break_iters", tie_break_iters, 0)
         self.tie_carry = require_bool("planner.options.tie_break_carry", tie_break_carry)
-        if (self.tie_iters or self.tie_carry) and not self.tie_tol:
+        if tie_break_method not in TIE_METHODS:
             raise ValueError(
-                "planner.options.tie_break_iters and tie_break_carry shape the tie-break's "
-                "candidate: set planner.options.tie_break > 0 too, or drop them"
+                f"`planner.options.tie_break_method` must be one of {TIE_METHODS}, got "
+                f"{tie_break_method!r}"
+            )
+        self.tie_method = tie_break_method
+        self.tie_restarts = require_int("planner.options.tie_break_restarts", tie_break_restarts, 0)
+        shaped = self.tie_iters or self.tie_carry or self.tie_method != "gradient"
+        if (shaped or self.tie_restarts) and not self.tie_tol:
+            raise ValueError(
+                "planner.options.tie_break_iters, tie_break_carry, tie_break_method and "
+                "tie_break_restarts shape the tie-break's candidate: set "
+                "planner.options.tie_break > 0 too, or drop them"
+            )
+        if self.tie_restarts and self.tie_method != "oracle":
+            raise ValueError(
+                "`planner.options.tie_break_restarts` counts the oracle method's restarts: "
+                'set planner.options.tie_break_method = "oracle" too, or drop it'
             )
         if self.tie_tol:
             self.diagnostic_columns = (*self.diagnostic_columns, *TIE_COLUMNS)
@@ -178,7 +203,10 @@ class GradientPlayPlanner:
             candidate, candidate_opponent = self.candidate
         etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
         steps = dict(budget, iters=self.tie_iters or budget["iters"])
-        solve(program, mean, candidate, candidate_opponent, etas, **steps)
+        if self.tie_method == "oracle":
+            candidate.set_vector(self.oracle_candidate(hm, program, candidate, steps))
+        else:
+            solve(program, mean, candidate, candidate_opponent, etas, **steps)
         if self.tie_carry:
             self.candidate = (copy.deepcopy(candidate), copy.deepcopy(candidate_opponent))
         states = [(policy, opponent, self.etas["line9"]), (candidate, candidate_opponent, etas)]
@@ -191,6 +219,41 @@ class GradientPlayPlanner:
             opponent.set_vector(adv.vector())
         gap = planned - at_mean
         return dict(line9_tie_gap=gap, line9_tie_tol=tol, line9_tie_break=float(played))
+
+    def oracle_candidate(
+        self, hm: HallucinatedModel, program, start: BoxPolicy, steps: dict
+    ) -> torch.Tensor:
+        """The tie-break's candidate by the oracle's method on the GP's mean
+        (theory/README.md, choice 63): [`oracle_pi_star`][gp_rhc.oracles.oracle_pi_star]
+        on [`mean_model_task`][gp_rhc.oracles.mean_model_task], from ``start`` (restart 0)
+        and random agents, ``steps["iters"]`` steps, on the plan's noise, its candidates
+        scored by best responses on the mean of ``iters`` steps each (line 9's fresh best
+        response's budget) and the planner's ``restarts``; no parameter grid. With a
+        constraint term (lam > 0) it solves eqn:opt with the oracle's own penalty and
+        feasibility-first choice; without (RH-UCRL, whose line 9 ignores the utility) b = 0,
+        which every agent meets, and the penalty 0: the largest robust reward wins.
+
+        Returns:
+            the candidate's parameter vector [P].
+        """
+        twin = mean_model_task(self.task, hm.model)
+        constrained = program.lam > 0
+        kwargs = {} if constrained else {"penalty": 0.0}
+        found = oracle_pi_star(
+            twin,
+            copy.deepcopy(start),
+            copy.deepcopy(self.no_adversary),
+            program.b if constrained else 0.0,
+            hm.noise,
+            iters=steps["iters"],
+            restarts=self.tie_restarts or self.config.restarts,
+            br_restarts=self.config.restarts,
+            generator=steps["generator"],
+            grid_points=0,
+            score_iters=self.config.iters,
+            **kwargs,
+        )
+        return found.policy.vector().detach()
 
     def zero_gap(self, program, hm: HallucinatedModel, policy: BoxPolicy, opponent) -> float:
         """Line 9's objective L^(o) (eqn:opt_def) of the planned agent minus the zero
