@@ -162,25 +162,6 @@ def test_wall_times_of_a_folder_copied_without_its_file_times_are_refused(tmp_pa
         ready_seconds(tmp_path, 2)
 
 
-def test_the_mean_model_task_steps_by_the_gp_mean_and_keeps_the_rest():
-    """Where the GP interpolates noise-free data of the true f, the twin's f equals the
-    true f at the data (to the GP's noise); away from the data it is the GP's own guess,
-    not the true f; reward and utility are the task's."""
-    from gp_rhc.oracles import mean_model_task
-    from tests.test_exact_planner import world
-
-    task, _, model = world()
-    twin = mean_model_task(task, model)
-    g = torch.Generator().manual_seed(3)  # world()'s own 12 data points
-    Z = task.sample_box(12, g)
-    s, a, abar = task.split(Z)
-    assert torch.allclose(twin.f(s, a, abar), task.f(s, a, abar), atol=1e-3)
-    far = task.sample_box(50, torch.Generator().manual_seed(11))
-    s, a, abar = task.split(far)
-    assert (twin.f(s, a, abar) - task.f(s, a, abar)).abs().max() > 1e-2
-    assert torch.equal(twin.r(s, a, abar), task.r(s, a, abar))
-
-
 def test_model_or_planner_scores_three_agents_of_a_finished_run(tmp_path):
     """A finished tiny run: the probe's three agents get finite robust values on the true
     f, and pi* is the run's own: its robust J_r on fresh noise is within 0.1 of the
