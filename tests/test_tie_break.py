@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from gp_rhc.algorithms.variants import variant
-from gp_rhc.hallucination import CommonNoise
+from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.oracles import grid_candidates, mean_model_task, score_candidates
 from gp_rhc.planners import PlanningProblem, make_planner
 from gp_rhc.planners import gradient as gradient_module
-from gp_rhc.policies import adversary_policy, agent_policy
+from gp_rhc.policies import adversary_policy, agent_policy, eta_policy
 from tests.test_exact_planner import world
 
 
@@ -43,6 +43,7 @@ def planted(monkeypatch):
 
     def scores(hm, states, program, lr, fresh_iters):
         seen["line9"], seen["candidate"] = (s[0].vector().clone() for s in states)
+        seen["states"] = states
         gap = seen["gaps"].pop(0)
         return [(10.0, states[0][1]), (10.0 - gap, copy.deepcopy(states[1][1]))]
 
@@ -214,3 +215,38 @@ def test_the_oracle_method_needs_a_model_with_a_posterior_mean():
 
     with pytest.raises(ValueError, match="posterior_mean"):
         mean_model_task(task, NoMean())
+
+
+def test_mean_etas_score_the_candidate_on_the_model_it_was_solved_on(planted):
+    """``tie_break_etas = "mean"``: the candidate brings zero etas to the scoring, under
+    which the hallucinated model's J is the mean model's (so its score is at least its
+    value there: J^(o) >= J at eta = 0); by default it brings copies of line 9's etas."""
+    task, cfg, model = world()
+    for etas in ("mean", "line9"):
+        planted["gaps"] = [1.0]
+        options = {"tie_break": 0.1, "tie_break_etas": etas}
+        config = cfg.planner.__class__(kind="gradient", particles=4, iters=30, options=options)
+        planner = make_planner(task, config, torch.Generator().manual_seed(0))
+        plan_once(planner, task, model)
+        (_, _, line9_etas), (candidate, adversary, brought) = planted["states"]
+        for k, eta in brought.items():
+            reference = torch.zeros_like(eta.vector()) if etas == "mean" else line9_etas[k].vector()
+            assert torch.equal(eta.vector(), reference)
+        assert any(e.vector().abs().max() > 0 for e in line9_etas.values())
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(2))
+    hm = HallucinatedModel(task, model, 1.5, noise)
+    mean = HallucinatedModel(task, model, 1.5, noise, mean_only=True)
+    zero = {k: eta_policy(task) for k in brought}
+    with torch.no_grad():
+        J_hm = hm.J_pair(candidate, adversary, zero["eta_r"], zero["eta_u"])
+        J_mean = mean.J_pair(candidate, adversary, zero["eta_r"], zero["eta_u"])
+    for a, b in zip(J_hm, J_mean, strict=True):
+        assert float(a.value) == pytest.approx(float(b.value), abs=1e-9)
+
+
+def test_tie_break_etas_errors_name_the_key():
+    task, cfg, _ = world()
+    for options in ({"tie_break_etas": "mean"}, {"tie_break": 0.1, "tie_break_etas": "zero"}):
+        config = cfg.planner.__class__(kind="gradient", options=options)
+        with pytest.raises(ValueError, match="tie_break_etas"):
+            make_planner(task, config, torch.Generator().manual_seed(0))

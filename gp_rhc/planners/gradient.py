@@ -20,6 +20,7 @@ from gp_rhc.validation import require_bool, require_float, require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
 TIE_METHODS = ("gradient", "oracle")  # how the tie-break's mean-model candidate is solved
+TIE_ETAS = ("line9", "mean")  # the etas the candidate is scored with (choices 61 and 64)
 TIE_COLUMNS = ("line9_tie_gap", "line9_tie_tol", "line9_tie_break")
 
 
@@ -50,11 +51,15 @@ class GradientPlayPlanner:
             theory/README.md, choice 63). Needs ``tie_break``.
         tie_break_restarts: the oracle method's restarts (0: the planner's
             ``restarts``). Needs ``tie_break_method = "oracle"``.
+        tie_break_etas: the etas the candidate brings to the scoring: ``"line9"``
+            (copies of line 9's, choice 61) or ``"mean"`` (zero etas: the mean model it
+            was solved on, a lower bound on its J^(o); theory/README.md, choice 64).
+            Needs ``tie_break``.
     """
 
     diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
     # defaults for planners pickled before these options
-    tie_iters, tie_carry, tie_method, tie_restarts = 0, False, "gradient", 0
+    tie_iters, tie_carry, tie_method, tie_restarts, tie_etas = 0, False, "gradient", 0, "line9"
     candidate: tuple[BoxPolicy, BoxPolicy] | None = None  # carried across plans
 
     def __init__(
@@ -69,6 +74,7 @@ class GradientPlayPlanner:
         tie_break_carry: bool = False,
         tie_break_method: str = "gradient",
         tie_break_restarts: int = 0,
+        tie_break_etas: str = "line9",
     ) -> None:
         self.task, self.config = task, config
         self.exact_every = require_int("planner.options.exact_every", exact_every, minimum=0)
@@ -81,12 +87,19 @@ class GradientPlayPlanner:
                 f"{tie_break_method!r}"
             )
         self.tie_method = tie_break_method
+        if tie_break_etas not in TIE_ETAS:
+            raise ValueError(
+                f"`planner.options.tie_break_etas` must be one of {TIE_ETAS}, got "
+                f"{tie_break_etas!r}"
+            )
+        self.tie_etas = tie_break_etas
         self.tie_restarts = require_int("planner.options.tie_break_restarts", tie_break_restarts, 0)
         shaped = self.tie_iters or self.tie_carry or self.tie_method != "gradient"
+        shaped = shaped or self.tie_etas != "line9"
         if (shaped or self.tie_restarts) and not self.tie_tol:
             raise ValueError(
-                "planner.options.tie_break_iters, tie_break_carry, tie_break_method and "
-                "tie_break_restarts shape the tie-break's candidate: set "
+                "planner.options.tie_break_iters, tie_break_carry, tie_break_method, "
+                "tie_break_restarts and tie_break_etas shape the tie-break's candidate: set "
                 "planner.options.tie_break > 0 too, or drop them"
             )
         if self.tie_restarts and self.tie_method != "oracle":
@@ -201,7 +214,10 @@ class GradientPlayPlanner:
         candidate, candidate_opponent = start
         if self.tie_carry and self.candidate is not None:
             candidate, candidate_opponent = self.candidate
-        etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
+        if self.tie_etas == "mean":  # zero etas: the mean model, where J^(o) >= J
+            etas = {k: eta_policy(self.task) for k in self.etas["line9"]}
+        else:
+            etas = {k: copy.deepcopy(e) for k, e in self.etas["line9"].items()}
         steps = dict(budget, iters=self.tie_iters or budget["iters"])
         if self.tie_method == "oracle":
             candidate.set_vector(self.oracle_candidate(hm, program, candidate, steps))
