@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gp_rhc.validation import require_choice
+
 QUANTITIES = ("R_T", "V_T", "robust_V_T")
 
 
@@ -36,8 +38,7 @@ def nominal_exponent(quantity: str, lam_kappa: float | None) -> float:
     "robust_V_T", the sum of the robust violations (b - min_pibar J_u(f, pi_t, .))_+,
     which the theorem does not bound (its V_T is eqn:cumu_vio's, with the played
     adversary; theory/README.md choice 48)."""
-    if quantity not in QUANTITIES:
-        raise ValueError(f"`quantity` must be one of {QUANTITIES}, got {quantity!r}")
+    require_choice("quantity", quantity, QUANTITIES)
     kappa = 0.0 if lam_kappa is None else lam_kappa
     if quantity == "R_T":
         return 0.5 + kappa

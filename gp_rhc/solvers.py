@@ -28,7 +28,7 @@ import torch
 
 from gp_rhc.hallucination import CommonNoise, Estimate, HalfSplit, HallucinatedModel
 from gp_rhc.policies import BoxPolicy
-from gp_rhc.validation import require_float, require_int
+from gp_rhc.validation import require_choice, require_float, require_int
 
 ETA_MODES = ("separate", "joint")
 
@@ -246,8 +246,7 @@ class Program:
     def __post_init__(self) -> None:
         if self.line not in (9, 10):
             raise ValueError(f"`line` must be 9 or 10, got {self.line!r}")
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {self.objective!r}")
+        require_choice("objective", self.objective, OBJECTIVES)
 
     @property
     def eta_names(self) -> list[str]:
@@ -600,9 +599,7 @@ def restart_scores(
 
 
 def _eta_mode(eta_mode: str) -> bool:
-    if eta_mode not in ETA_MODES:
-        raise ValueError(f"`eta_mode` must be one of {ETA_MODES}, got {eta_mode!r}")
-    return eta_mode == "joint"
+    return require_choice("eta_mode", eta_mode, ETA_MODES) == "joint"
 
 
 def _solve(

@@ -27,6 +27,13 @@ def require_bool(name: str, value: object) -> bool:
     return value
 
 
+def require_choice(name: str, value: object, choices: tuple) -> object:
+    """Return ``value``, or raise naming ``name`` and the ``choices`` if it is none of them."""
+    if value not in choices:
+        raise ValueError(f"`{name}` must be one of {choices}, got {value!r}")
+    return value
+
+
 def require_float(
     name: str,
     value: object,

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from gp_rhc.solvers import ETA_SENSES, OBJECTIVES
+from gp_rhc.validation import require_choice
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,4 @@ def register_variant(variant: Variant) -> Variant:
 
 def variant(name: str) -> Variant:
     """The registered variant ``name``, or a ValueError listing the names."""
-    if name not in VARIANTS:
-        raise ValueError(f"`algorithm` must be one of {tuple(VARIANTS)}, got {name!r}")
-    return VARIANTS[name]
+    return VARIANTS[require_choice("algorithm", name, tuple(VARIANTS))]

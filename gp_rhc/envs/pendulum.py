@@ -35,7 +35,7 @@ import torch
 
 from gp_rhc.envs.base import Lipschitz, Task, Trajectory
 from gp_rhc.envs.shapes import ramp, ramp_lipschitz
-from gp_rhc.validation import require_bool, require_float
+from gp_rhc.validation import require_bool, require_choice, require_float
 
 G, M, L, DT, MAX_TORQUE, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 2.0, 8.0
 VARIANTS = ("swingup", "paper_code")
@@ -96,9 +96,7 @@ class PendulumTask(Task):
         smooth_cost: bool = False,
         s0=None,
     ) -> None:
-        if variant not in VARIANTS:
-            raise ValueError(f"`variant` must be one of {VARIANTS}, got {variant!r}")
-        self.variant = variant
+        self.variant = require_choice("variant", variant, VARIANTS)
         paper = variant == "paper_code"
         self.height_threshold = require_float("height_threshold", height_threshold, -1.0, 1.0)
         self._set_options(adversary_scale, utility_temperature, cost_angle, smooth_cost)

@@ -21,7 +21,7 @@ import torch
 
 from gp_rhc.models.cholesky import JitterLog, QuadForm, append_rows, robust_cholesky
 from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate, make_kernel
-from gp_rhc.validation import require_float, require_int
+from gp_rhc.validation import require_choice, require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
 HYPER_MODES = ("fixed", "fitted")
@@ -125,9 +125,7 @@ class ExactGPModel:
     ) -> None:
         self.input_dim = require_int("input_dim", input_dim)
         self.output_dim = require_int("output_dim", output_dim)
-        if hyper not in HYPER_MODES:
-            raise ValueError(f"`hyper` must be one of {HYPER_MODES}, got {hyper!r}")
-        self.hyper = hyper
+        self.hyper = require_choice("hyper", hyper, HYPER_MODES)
         self.kernel_name = kernel
         self.kernel = make_kernel(kernel, input_dim, output_dim, lengthscale, outputscale, angles)
         self.kernel.requires_grad_(False)

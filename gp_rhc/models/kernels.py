@@ -5,6 +5,8 @@ from __future__ import annotations
 import gpytorch
 import torch
 
+from gp_rhc.validation import require_choice
+
 KERNELS = ("rbf", "matern12", "matern32", "matern52", "linear", "rbf_angles")
 
 
@@ -64,8 +66,7 @@ def make_kernel(
     ``"rbf_angles"`` is the RBF periodic in the inputs ``angles``
     ([`AngleEmbedding`][gp_rhc.models.kernels.AngleEmbedding]).
     """
-    if name not in KERNELS:
-        raise ValueError(f"`kernel` must be one of {KERNELS}, got {name!r}")
+    require_choice("kernel", name, KERNELS)
     angles = tuple(int(k) for k in angles)
     if name == "rbf_angles" and not angles:
         raise ValueError(

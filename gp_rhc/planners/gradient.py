@@ -16,7 +16,7 @@ from gp_rhc.oracles import mean_model_task, oracle_pi_star
 from gp_rhc.planners.base import PlanningProblem, PlanResult
 from gp_rhc.policies import BoxPolicy, adversary_policy, eta_policy
 from gp_rhc.solvers import evaluator, line9, line10, restart_scores, solve
-from gp_rhc.validation import require_bool, require_float, require_int
+from gp_rhc.validation import require_bool, require_choice, require_float, require_int
 
 INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
 TIE_METHODS = ("gradient", "oracle")  # how the tie-break's mean-model candidate is solved
@@ -81,18 +81,10 @@ class GradientPlayPlanner:
         self.tie_tol = require_float("planner.options.tie_break", tie_break, low=0.0)
         self.tie_iters = require_int("planner.options.tie_break_iters", tie_break_iters, 0)
         self.tie_carry = require_bool("planner.options.tie_break_carry", tie_break_carry)
-        if tie_break_method not in TIE_METHODS:
-            raise ValueError(
-                f"`planner.options.tie_break_method` must be one of {TIE_METHODS}, got "
-                f"{tie_break_method!r}"
-            )
-        self.tie_method = tie_break_method
-        if tie_break_etas not in TIE_ETAS:
-            raise ValueError(
-                f"`planner.options.tie_break_etas` must be one of {TIE_ETAS}, got "
-                f"{tie_break_etas!r}"
-            )
-        self.tie_etas = tie_break_etas
+        self.tie_method = require_choice(
+            "planner.options.tie_break_method", tie_break_method, TIE_METHODS
+        )
+        self.tie_etas = require_choice("planner.options.tie_break_etas", tie_break_etas, TIE_ETAS)
         self.tie_restarts = require_int("planner.options.tie_break_restarts", tie_break_restarts, 0)
         shaped = self.tie_iters or self.tie_carry or self.tie_method != "gradient"
         shaped = shaped or self.tie_etas != "line9"
@@ -223,8 +215,8 @@ class GradientPlayPlanner:
             candidate.set_vector(self.oracle_candidate(hm, program, candidate, steps))
         else:
             solve(program, mean, candidate, candidate_opponent, etas, **steps)
-        if self.tie_carry:
-            self.candidate = (copy.deepcopy(candidate), copy.deepcopy(candidate_opponent))
+        if self.tie_carry:  # nothing below changes them in place: the next plan's start
+            self.candidate = candidate, candidate_opponent
         states = [(policy, opponent, self.etas["line9"]), (candidate, candidate_opponent, etas)]
         (planned, _), (at_mean, adv) = restart_scores(
             hm, states, program, self.config.lr, self.config.iters
