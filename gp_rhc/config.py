@@ -177,6 +177,13 @@ class LedgerConfig:
     grid_points: int = setting(
         17, 0, 65, doc="exact grids (oracle, best-response starts) of <= 2-parameter classes; 0 off"
     )
+    oracle_polish: int = setting(
+        0,
+        0,
+        10**4,
+        doc="rounds of local search of pi* on the ledger's own objective after each solve; 0 off",
+        omit_default=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -239,12 +246,15 @@ class RunConfig:
                 f"utility sums H steps of u in [0, 1]), got {self.b!r}"
             )
         planner = make_planner(task, self.planner, torch.Generator())
-        if self.ledger.oracle_solves > 1 and getattr(planner, "policy_class", None) is not None:
-            raise ValueError(
-                f"config key `ledger.oracle_solves` = {self.ledger.oracle_solves}: planner "
-                f"{self.planner.kind!r} searches a finite class, whose best agent pi* is "
-                "found exactly by one scoring; set ledger.oracle_solves = 1"
-            )
+        finite = getattr(planner, "policy_class", None) is not None
+        for key, off in (("oracle_solves", 1), ("oracle_polish", 0)):
+            value = getattr(self.ledger, key)
+            if finite and value != off:
+                raise ValueError(
+                    f"config key `ledger.{key}` = {value}: planner {self.planner.kind!r} "
+                    "searches a finite class, whose best agent pi* is found exactly by one "
+                    f"scoring; set ledger.{key} = {off}"
+                )
 
     def to_dict(self) -> dict:
         """The config as a JSON-ready dict (what ``config.json`` holds and the run's hash

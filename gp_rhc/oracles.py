@@ -315,6 +315,93 @@ def best_of_solves(
     return best
 
 
+def polish_pi_star(
+    task,
+    start: Oracle,
+    adversary: BoxPolicy,
+    noise: CommonNoise,
+    rounds: int,
+    candidates: int = 16,
+    step: float = 0.5,
+    br_iters: int = 100,
+    br_restarts: int = 4,
+    generator: torch.Generator | None = None,
+    grid_points: int = 0,
+) -> Oracle:
+    """pi* refined by local search on the ledger's own objective (theory/README.md
+    choice 65).
+
+    A solve's gradient play ends where its two-time-scale dynamics end, not at the best
+    robust value: on the Pendulum (H = 20) it can leave a near-optimal start for a worse
+    agent. This search climbs min_pibar J_r subject to min_pibar J_u >= b, as the ledger
+    measures them (best responses of ``br_iters`` steps and ``br_restarts`` starts). Each
+    round draws ``candidates`` agents theta + step N(0, I) around the incumbent theta and
+    scores them together with the incumbent on ``noise`` (one batch: common noise and
+    starts); the best by the oracle's rule (feasible and largest robust reward, else least
+    infeasible) becomes the incumbent. The step grows by 1.5 after a move and halves
+    after a round the incumbent won, so the search is a (1 + lambda) evolution strategy
+    with a success rule. The incumbent is always scored, so on ``noise`` the answer is
+    never worse than ``start.policy`` (up to the best responses' own randomness).
+
+    Args:
+        start: the solve to refine (its policy is the first incumbent).
+        noise: the noise every round scores on, fixed over the rounds.
+        rounds: rounds of search (0 returns ``start`` scored on ``noise``).
+        candidates: agents drawn a round.
+        step: the first round's standard deviation, in parameter units.
+
+    Returns:
+        The final incumbent as an [`Oracle`][gp_rhc.oracles.Oracle], scored in the last
+        round; ``unconstrained_reward`` and ``max_utility`` are the largest of ``start``'s
+        and of every round's, ``candidates`` adds the agents scored, and ``source`` is
+        ``start.source`` + ", polished".
+    """
+    gen = generator or torch.Generator().manual_seed(0)
+    P = require_int("candidates", candidates)
+    best_scale = 1e-4 * step  # below this the search has converged
+
+    def score(members: list[BoxPolicy]) -> Oracle:
+        sources = ["incumbent"] + ["search"] * (len(members) - 1)
+        return score_candidates(
+            task,
+            members,
+            adversary,
+            start.b,
+            noise,
+            sources,
+            br_restarts,
+            gen,
+            1e-6,
+            grid_points,
+            br_iters,
+        )
+
+    best = score([start.policy])
+    unconstrained, utility, scored = start.unconstrained_reward, start.max_utility, 0
+    sigma = float(step)
+    for _ in range(require_int("rounds", rounds)):
+        theta = best.policy.vector()
+        draws = theta + sigma * torch.randn(P, theta.numel(), generator=gen, dtype=theta.dtype)
+        o = score([best.policy] + [_with_vector(best.policy, th) for th in draws])
+        unconstrained = _largest(unconstrained, o.unconstrained_reward)
+        utility = _largest(utility, o.max_utility)
+        scored += P
+        sigma = sigma * 0.5 if o.source == "incumbent" else sigma * 1.5
+        best = o
+        if sigma < best_scale:
+            break
+    best.source = f"{start.source}, polished"
+    best.unconstrained_reward = _largest(unconstrained, best.unconstrained_reward)
+    best.max_utility = _largest(utility, best.max_utility)
+    best.candidates = start.candidates + scored
+    return best
+
+
+def _largest(*values: float) -> float:
+    """The largest of ``values`` that is not NaN (NaN if all are)."""
+    return max((v for v in values if not math.isnan(v)), default=math.nan)
+
+
 def grid_applies(policy: BoxPolicy, adversary: BoxPolicy) -> bool:
     """True when both classes are affine with at most 2 parameters (the exact grid)."""
     return all(isinstance(p, AffinePolicy) and p.vector().numel() <= 2 for p in (policy, adversary))

@@ -48,7 +48,13 @@ from gp_rhc.integrity import (
 )
 from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.models.base import hyperparameters_of
-from gp_rhc.oracles import Oracle, best_of_solves, oracle_pi_star, score_candidates
+from gp_rhc.oracles import (
+    Oracle,
+    best_of_solves,
+    oracle_pi_star,
+    polish_pi_star,
+    score_candidates,
+)
 from gp_rhc.planners import make_planner
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, write_record, write_warmup
@@ -200,7 +206,7 @@ def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
             grid_points=cfg.ledger.grid_points,
             iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
         )
-    return oracle_pi_star(
+    o = oracle_pi_star(
         task,
         policy,
         adversary_policy(task),
@@ -213,6 +219,19 @@ def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
         grid_points=cfg.ledger.grid_points,
         # the evolution planner's method on the true f, with the oracle's step budget
         es_rounds=cfg.ledger.oracle_iters if cfg.planner.kind == "evolution" else 0,
+    )
+    if not cfg.ledger.oracle_polish:
+        return o
+    return polish_pi_star(
+        task,
+        o,
+        adversary_policy(task),
+        CommonNoise.draw(task, SELECTION_PARTICLES * cfg.ledger.eval_particles, gen),
+        cfg.ledger.oracle_polish,
+        br_iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
+        br_restarts=cfg.ledger.br_restarts,
+        generator=gen,
+        grid_points=cfg.ledger.grid_points,
     )
 
 

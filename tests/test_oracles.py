@@ -166,3 +166,30 @@ def test_the_mean_model_task_steps_by_the_gp_mean_and_keeps_the_rest():
     s, a, abar = task.split(far)
     assert (twin.f(s, a, abar) - task.f(s, a, abar)).abs().max() > 1e-2
     assert torch.equal(twin.r(s, a, abar), task.r(s, a, abar))
+
+
+def test_polish_climbs_from_an_infeasible_start_to_the_exact_grid_solution():
+    """Known answer: the binding 3-step RKHS world of the test above (b = 0.4: the grid's
+    pi* has robust reward 1.66, the unconstrained optimum 1.86). From the zero agent,
+    robustly infeasible (robust J_u 0.26), the polish (local search on the ledger's robust
+    objective) ends feasible and within 0.02 of the exact grid solution's robust reward."""
+    from gp_rhc.oracles import polish_pi_star, score_candidates
+
+    task = make("rkhs", horizon=3, noise_std=0.0, hazard=0.3, b=0.4)
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
+    pol, adv = agent_policy(task), adversary_policy(task)
+    grid = oracle_pi_star(task, pol, adv, 0.4, noise, iters=1, restarts=1, grid_points=17)
+    assert grid.source == "grid" and grid.feasible
+    assert grid.unconstrained_reward > float(grid.robust_reward.value) + 0.15  # binding
+    gen = torch.Generator().manual_seed(0)
+    start = score_candidates(task, [pol], adv, 0.4, noise, ["zero"], 4, gen)
+    assert not start.feasible
+    polished = polish_pi_star(task, start, adv, noise, 12, br_iters=50, generator=gen)
+    print(
+        f"start {float(start.robust_reward.value):.4f} / {float(start.robust_utility.value):.4f}"
+        f", polished {float(polished.robust_reward.value):.4f} / "
+        f"{float(polished.robust_utility.value):.4f}, grid {float(grid.robust_reward.value):.4f}"
+    )
+    assert polished.feasible and polished.source == "zero, polished"
+    assert abs(float(polished.robust_reward.value) - float(grid.robust_reward.value)) < 0.02
+    assert 0 < polished.candidates - start.candidates <= 12 * 16

@@ -335,3 +335,39 @@ def test_pi_star_is_the_best_of_ledger_oracle_solves(tmp_path):
         assert torch.equal(best["policy"][key], value)
     with pytest.raises(ValueError, match="`ledger.oracle_solves` = 2: planner 'exact'"):
         load_config(TINY, planner={"kind": "exact"}, ledger={"oracle_solves": 2})
+
+
+def test_ledger_oracle_polish_refines_pi_star_by_the_ledgers_protocol(tmp_path):
+    """``ledger.oracle_polish = 6`` after a weak solve (2 steps, 1 start): pi* is the
+    polished agent (its source says so, and it scored the searched agents too), it is at
+    least as good as the unpolished pi* when both are scored together on fresh noise
+    (an independent scoring, not the polish's own), and the key enters pi*'s inputs only
+    when set (the runs written before it existed keep their hash)."""
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.oracles import score_candidates
+    from gp_rhc.policies import adversary_policy, agent_policy
+    from gp_rhc.runner import oracle_inputs, solve_oracle
+
+    weak = {"grid_points": 0, "oracle_iters": 2, "oracle_restarts": 1, "oracle_seed": 0}
+    plain = load_config(TINY, b=1.8, ledger=weak)
+    polish = load_config(TINY, b=1.8, ledger={**weak, "oracle_polish": 6})
+    task = make(plain.task, **plain.task_options)
+    before, after = solve_oracle(task, plain, 1.8), solve_oracle(task, polish, 1.8)
+    assert after["source"] == "gradient, polished" and before["source"] == "gradient"
+    assert before["candidates"] < after["candidates"] <= before["candidates"] + 6 * 16
+    policies = []
+    for record in (before, after):
+        policies.append(agent_policy(task))
+        policies[-1].load_state_dict(record["policy"])
+    noise = CommonNoise.draw(task, 32, torch.Generator().manual_seed(99))
+    scored = [
+        score_candidates(task, [p], adversary_policy(task), 1.8, noise, None, 4, torch.Generator())
+        for p in policies
+    ]
+    print([(float(o.robust_reward.value), float(o.robust_utility.value)) for o in scored])
+    assert float(scored[1].robust_reward.value) >= float(scored[0].robust_reward.value) - 1e-9
+    assert "oracle_polish" not in plain.to_dict()["ledger"]
+    assert oracle_inputs(plain, 1.8) != oracle_inputs(polish, 1.8)
+    with pytest.raises(ValueError, match="`ledger.oracle_polish` = 3: planner 'exact'"):
+        load_config(TINY, planner={"kind": "exact"}, ledger={"oracle_polish": 3})
