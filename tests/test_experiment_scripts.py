@@ -180,3 +180,39 @@ def test_model_or_planner_scores_three_agents_of_a_finished_run(tmp_path):
     with open(out / "episodes.csv") as f:
         ledger = [float(row["oracle_J_r"]) for row in csv.DictReader(f)]
     assert result["pi_star"][0] == pytest.approx(sum(ledger) / len(ledger), abs=0.1)
+
+
+def test_dominance_verdicts_where_solved_by_hand():
+    """pi* dominates when no played agent feasible on the draw has more robust reward;
+    an infeasible agent's larger reward does not count."""
+    from experiments.dominance import Scored, verdict
+
+    star = Scored("pi*", 3.0, 3.0, 2.5, True, True)
+    better_infeasible = Scored("a", 3.2, 3.2, 1.0, False, False)
+    worse = Scored("b", 2.9, 2.9, 2.5, True, False)
+    assert verdict([star, better_infeasible, worse]) == (True, pytest.approx(0.1))
+    assert verdict([star, Scored("c", 3.1, 3.1, 2.5, True, False)]) == (False, pytest.approx(-0.1))
+    assert verdict([star, better_infeasible]) == (True, float("inf"))
+
+
+def test_dominance_scores_every_agent_on_one_draw(tmp_path):
+    """A finished tiny run (b = 0.5) whose pi* is planted as a copy of its best feasible
+    played agent: both are scored on the same noise and starts, so their values agree
+    exactly and the margin is 0 (with a draw per agent they would differ)."""
+    from experiments.dominance import collect, rescore, verdict
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    out = tmp_path / "sweep" / "run"
+    run(load_config("tests/fixtures/tiny.toml", b=0.5), out)  # b = 0.5: pi_t is feasible
+    task, b, agents = collect(tmp_path / "sweep", top=3)
+    assert agents[0][3] and not any(a[3] for a in agents[1:])
+    assert len(agents) > 1, "the tiny run played no robustly feasible agent"
+    best = agents[1][2]
+    record = torch.load(out / "oracle.pt", weights_only=False)
+    torch.save({**record, "policy": best.state_dict()}, out / "oracle.pt")
+    task, b, agents = collect(tmp_path / "sweep", top=1)
+    scored = rescore(task, b, agents, particles=4, iters=10, restarts=2, seed=0)
+    assert scored[0].robust_reward == scored[1].robust_reward
+    assert scored[0].robust_utility == scored[1].robust_utility
+    assert verdict(scored)[1] == (0.0 if scored[1].feasible else float("inf"))

@@ -1,0 +1,162 @@
+"""Does pi* dominate what the learners played? pi* against a sweep's best played agents.
+
+Issue 15 asks that pi* be at least as good as every robustly feasible policy the learners
+play. The ledger compares the two each episode on that episode's noise, and a played
+agent that beats pi* there (``regret_cause`` "oracle beaten") may be a lucky draw. This
+check scores them again **together**: the ``top`` robustly feasible played agents of a
+results folder (all its runs, ranked by their recorded robust J_r) and each distinct pi*
+of the folder (the runs' ``oracle.pt``), by best responses of ``br_iters`` steps and
+``br_restarts`` starts on one fresh draw of ``particles`` noise sequences: the same
+sequences and starts for every agent. pi* **dominates** when no agent that is robustly
+feasible on this draw has a larger robust J_r than the best pi*.
+
+Run: ``python experiments/dominance.py RESULTS_FOLDER [--top 12] [--particles 64]
+[--br-iters 200] [--br-restarts 8] [--seed 0] [--oracle OTHER_PI_STAR.pt ...]`` (a sweep's
+``out``; every run in it must share the task and b; ``--oracle`` adds another solve of
+pi* for the same task and b, e.g. another sweep's ``oracles/oracle_<key>.pt``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from gp_rhc.config import read_run_config
+from gp_rhc.envs import make
+from gp_rhc.hallucination import CommonNoise
+from gp_rhc.policies import Population, adversary_policy, agent_policy, policy_from_record
+from gp_rhc.records import record_path
+from gp_rhc.runner import FEASIBILITY_TOLERANCE
+from gp_rhc.solvers import best_responses
+
+
+@dataclass
+class Scored:
+    """One agent of the check: where it came from, its recorded and its new values."""
+
+    name: str  # "pi* <oracle key>" or "<run> episode <t>"
+    recorded: float  # robust J_r as the ledger recorded it (pi*: its solve's value)
+    robust_reward: float  # min_pibar J_r on the check's draw
+    robust_utility: float  # min_pibar J_u on the check's draw
+    feasible: bool  # robust_utility >= b on the check's draw
+    is_oracle: bool
+
+
+def collect(
+    folder: Path, top: int, extra: list[Path] = ()
+) -> tuple[object, float, list[tuple[str, float, object, bool]]]:
+    """The task, b and the agents to score: each distinct pi* of the folder's runs (and of
+    the oracle files ``extra``, say another sweep's ``oracles/oracle_<key>.pt`` of the same
+    task and b) and the ``top`` robustly feasible played agents by recorded robust J_r.
+
+    Returns:
+        (task, b, [(name, recorded robust J_r, policy, is_oracle), ...]).
+
+    Raises:
+        ValueError: no run folder under ``folder``, or runs of different tasks or b.
+    """
+    runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
+    if not runs:
+        raise ValueError(f"{folder}: no run folder (…/episodes.csv) under it")
+    setting, task, b = None, None, None
+    oracles, played = {}, []
+    for run in runs:
+        cfg = read_run_config(run)
+        here = (cfg.task, json.dumps(cfg.task_options, sort_keys=True), cfg.b)
+        if setting is None:
+            setting, task, b = here, make(cfg.task, **cfg.task_options), cfg.b
+        elif here != setting:
+            raise ValueError(f"{run}: task or b differs from {runs[0]}; check one setting")
+        records = [torch.load(run / "oracle.pt", weights_only=False)]
+        if run == runs[0]:
+            records += [torch.load(path, weights_only=False) for path in extra]
+        for record in records:
+            key = record.get("oracle_key", record["config_hash"])  # a pooled file: its key
+            if key not in oracles:
+                star = agent_policy(task, cfg.planner.policy)
+                star.load_state_dict(record["policy"])
+                name = f"pi* {key[:8]} ({record['source']})"
+                oracles[key] = (name, record["robust_reward"], star, True)
+        with open(run / "episodes.csv") as f:
+            for row in csv.DictReader(f):
+                if float(row["robust_J_u"]) >= b - FEASIBILITY_TOLERANCE:
+                    played.append((float(row["robust_J_r"]), run, int(row["episode"])))
+    played.sort(key=lambda x: -x[0])
+    agents = list(oracles.values())
+    for value, run, t in played[:top]:
+        record = json.loads(record_path(run, t).read_text())
+        agents.append(
+            (f"{run.name} episode {t}", value, policy_from_record(record["policy"]), False)
+        )
+    return task, b, agents
+
+
+def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: int, seed: int):
+    """Every agent's robust J_r and J_u on one draw of noise and best-response starts."""
+    pop = Population.of([policy for _, _, policy, _ in agents])
+    noise = CommonNoise.draw(task, particles, torch.Generator().manual_seed(seed))
+    values = []
+    for objective in ("J_r", "J_u"):
+        gen = torch.Generator().manual_seed(seed + 1)  # the same starts for both objectives
+        est, _ = best_responses(
+            task,
+            pop,
+            adversary_policy(task),
+            objective,
+            noise,
+            iters,
+            restarts=restarts,
+            generator=gen,
+        )
+        values.append([float(e.value) for e in est])
+    return [
+        Scored(name, recorded, r, u, u >= b - FEASIBILITY_TOLERANCE, is_oracle)
+        for (name, recorded, _, is_oracle), r, u in zip(agents, *values, strict=True)
+    ]
+
+
+def verdict(scored: list[Scored]) -> tuple[bool, float]:
+    """(pi* dominates, margin): the margin is the best pi*'s robust J_r minus the largest
+    robust J_r of a played agent feasible on this draw (inf when none is)."""
+    star = max(s.robust_reward for s in scored if s.is_oracle)
+    rivals = [s.robust_reward for s in scored if not s.is_oracle and s.feasible]
+    margin = star - max(rivals, default=-float("inf"))
+    return margin >= 0, margin
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path)
+    parser.add_argument(
+        "--oracle", type=Path, action="append", default=[], help="another pi* file to score"
+    )
+    parser.add_argument("--top", type=int, default=12, help="played agents to score")
+    parser.add_argument("--particles", type=int, default=64, help="noise sequences")
+    parser.add_argument("--br-iters", type=int, default=200, help="best-response steps")
+    parser.add_argument("--br-restarts", type=int, default=8, help="best-response starts")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the check's draw")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    task, b, agents = collect(args.folder, args.top, args.oracle)
+    scored = rescore(task, b, agents, args.particles, args.br_iters, args.br_restarts, args.seed)
+    print("| agent | recorded robust J_r | robust J_r | robust J_u | feasible |")
+    print("|---|---|---|---|---|")
+    for s in scored:
+        print(
+            f"| {s.name} | {s.recorded:.4f} | {s.robust_reward:.4f} | "
+            f"{s.robust_utility:.4f} | {'yes' if s.feasible else 'no'} |"
+        )
+    dominates, margin = verdict(scored)
+    print(
+        f"\npi* dominates: {'yes' if dominates else 'no'} (margin {margin:.4g}; b = {b}; "
+        f"{args.particles} noise sequences, best responses {args.br_iters} x {args.br_restarts})"
+    )
+
+
+if __name__ == "__main__":
+    main()
