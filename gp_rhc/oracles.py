@@ -335,13 +335,14 @@ def polish_pi_star(
     robust value: on the Pendulum (H = 20) it can leave a near-optimal start for a worse
     agent. This search climbs min_pibar J_r subject to min_pibar J_u >= b, as the ledger
     measures them (best responses of ``br_iters`` steps and ``br_restarts`` starts). Each
-    round draws ``candidates`` agents theta + step N(0, I) around the incumbent theta and
+    round draws ``candidates`` agents theta + sigma N(0, I) around the incumbent theta and
     scores them together with the incumbent on ``noise`` (one batch: common noise and
     starts); the best by the oracle's rule (feasible and largest robust reward, else least
-    infeasible) becomes the incumbent. The step grows by 1.5 after a move and halves
-    after a round the incumbent won, so the search is a (1 + lambda) evolution strategy
-    with a success rule. The incumbent is always scored, so on ``noise`` the answer is
-    never worse than ``start.policy`` (up to the best responses' own randomness).
+    infeasible) becomes the incumbent. sigma starts at ``step``, grows by 1.5 after a move
+    and halves after a round the incumbent won (the search stops below 1e-4 ``step``): a
+    (1 + lambda) evolution strategy with a success rule. The incumbent is always scored,
+    so on ``noise`` the answer is never worse than ``start.policy`` (up to the best
+    responses' own randomness).
 
     Args:
         start: the solve to refine (its policy is the first incumbent).

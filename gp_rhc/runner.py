@@ -185,7 +185,11 @@ SELECTION_PARTICLES = 4
 
 def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
     """One solve of pi* for ``cfg`` from the generator of ``seed`` (see
-    [`solve_oracle`][gp_rhc.runner.solve_oracle]): its noise, restarts and scoring."""
+    [`solve_oracle`][gp_rhc.runner.solve_oracle]): its noise, restarts and scoring, then,
+    with ``ledger.oracle_polish`` = n > 0, n rounds of
+    [`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on a fresh draw of 4 x
+    ``eval_particles`` noise sequences from the same generator (theory/README.md
+    choice 65)."""
     gen = generator(seed, ORACLE_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     policy = agent_policy(task, cfg.planner.policy)
