@@ -101,6 +101,19 @@ def test_oracle_bad_input():
         parameter_grid(agent_policy(make("linear")), ADV_GRID)
 
 
+def binding_world():
+    """The 3-step RKHS world where b = 0.4 binds, on 4 noise sequences, with its exact grid
+    solution (robust reward 1.66; the unconstrained optimum 1.86): (task, noise, agent,
+    adversary, grid pi*)."""
+    task = make("rkhs", horizon=3, noise_std=0.0, hazard=0.3, b=0.4)
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
+    pol, adv = agent_policy(task), adversary_policy(task)
+    grid = oracle_pi_star(task, pol, adv, 0.4, noise, iters=1, restarts=1, grid_points=17)
+    assert grid.source == "grid" and grid.feasible
+    assert grid.unconstrained_reward > float(grid.robust_reward.value) + 0.15  # binding
+    return task, noise, pol, adv, grid
+
+
 def test_es_oracle_candidates_reach_the_exact_grid_solution_of_a_binding_world():
     """Known answer: on a 3-step RKHS world where the constraint binds (b = 0.4: the
     grid's pi* has robust reward 1.66, the unconstrained optimum 1.86), the candidates of
@@ -109,12 +122,7 @@ def test_es_oracle_candidates_reach_the_exact_grid_solution_of_a_binding_world()
     seed 0 stops at 1.59)."""
     from gp_rhc.oracles import _with_vector, es_candidates, score_candidates
 
-    task = make("rkhs", horizon=3, noise_std=0.0, hazard=0.3, b=0.4)
-    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
-    pol, adv = agent_policy(task), adversary_policy(task)
-    grid = oracle_pi_star(task, pol, adv, 0.4, noise, iters=1, restarts=1, grid_points=17)
-    assert grid.source == "grid" and grid.feasible
-    assert grid.unconstrained_reward > float(grid.robust_reward.value) + 0.15  # binding
+    task, noise, pol, adv, grid = binding_world()
     gen = torch.Generator().manual_seed(1)
     thetas = es_candidates(task, pol, adv, 0.4, noise, 5.0, 50, generator=gen)
     es = score_candidates(
@@ -175,12 +183,7 @@ def test_polish_climbs_from_an_infeasible_start_to_the_exact_grid_solution():
     objective) ends feasible and within 0.02 of the exact grid solution's robust reward."""
     from gp_rhc.oracles import polish_pi_star, score_candidates
 
-    task = make("rkhs", horizon=3, noise_std=0.0, hazard=0.3, b=0.4)
-    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
-    pol, adv = agent_policy(task), adversary_policy(task)
-    grid = oracle_pi_star(task, pol, adv, 0.4, noise, iters=1, restarts=1, grid_points=17)
-    assert grid.source == "grid" and grid.feasible
-    assert grid.unconstrained_reward > float(grid.robust_reward.value) + 0.15  # binding
+    task, noise, pol, adv, grid = binding_world()
     gen = torch.Generator().manual_seed(0)
     start = score_candidates(task, [pol], adv, 0.4, noise, ["zero"], 4, gen)
     assert not start.feasible
