@@ -29,8 +29,8 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
-from gp_rhc.policies import Population, adversary_policy, agent_policy, policy_from_record
-from gp_rhc.records import record_path
+from gp_rhc.policies import Population, adversary_policy, agent_policy
+from gp_rhc.records import EpisodeRecord, record_path
 from gp_rhc.runner import FEASIBILITY_TOLERANCE
 from gp_rhc.solvers import best_responses
 
@@ -89,10 +89,9 @@ def collect(
     played.sort(key=lambda x: -x[0])
     agents = list(oracles.values())
     for value, run, t in played[:top]:
-        record = json.loads(record_path(run, t).read_text())
-        agents.append(
-            (f"{run.name} episode {t}", value, policy_from_record(record["policy"]), False)
-        )
+        path = record_path(run, t)
+        record = EpisodeRecord.from_json(json.loads(path.read_text()), str(path))
+        agents.append((f"{run.name} episode {t}", value, record.policy, False))
     return task, b, agents
 
 
