@@ -19,7 +19,6 @@ pi* for the same task and b, e.g. another sweep's ``oracles/oracle_<key>.pt``).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
+from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, record_path
 from gp_rhc.runner import FEASIBILITY_TOLERANCE
@@ -58,22 +58,21 @@ def collect(
         (task, b, [(name, recorded robust J_r, policy, is_oracle), ...]).
 
     Raises:
-        ValueError: no run folder under ``folder``, or runs of different tasks or b.
+        FileNotFoundError: no run with an episode at or under ``folder``.
+        ValueError: runs of different tasks or b.
     """
-    runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
-    if not runs:
-        raise ValueError(f"{folder}: no run folder (…/episodes.csv) under it")
+    data = load_runs(folder)
     setting, task, b = None, None, None
     oracles, played = {}, []
-    for run in runs:
+    for run, rows in ((r.folder, r.rows) for r in data):
         cfg = read_run_config(run)
         here = (cfg.task, json.dumps(cfg.task_options, sort_keys=True), cfg.b)
         if setting is None:
             setting, task, b = here, make(cfg.task, **cfg.task_options), cfg.b
         elif here != setting:
-            raise ValueError(f"{run}: task or b differs from {runs[0]}; check one setting")
+            raise ValueError(f"{run}: task or b differs from {data[0].folder}; check one setting")
         records = [torch.load(run / "oracle.pt", weights_only=False)]
-        if run == runs[0]:
+        if run == data[0].folder:
             records += [torch.load(path, weights_only=False) for path in extra]
         for record in records:
             key = record.get("oracle_key", record["config_hash"])  # a pooled file: its key
@@ -82,10 +81,9 @@ def collect(
                 star.load_state_dict(record["policy"])
                 name = f"pi* {key[:8]} ({record['source']})"
                 oracles[key] = (name, record["robust_reward"], star, True)
-        with open(run / "episodes.csv") as f:
-            for row in csv.DictReader(f):
-                if float(row["robust_J_u"]) >= b - FEASIBILITY_TOLERANCE:
-                    played.append((float(row["robust_J_r"]), run, int(row["episode"])))
+        for row in rows:
+            if float(row["robust_J_u"]) >= b - FEASIBILITY_TOLERANCE:
+                played.append((float(row["robust_J_r"]), run, int(row["episode"])))
     played.sort(key=lambda x: -x[0])
     agents = list(oracles.values())
     for value, run, t in played[:top]:
