@@ -75,6 +75,21 @@ def config_dict(section) -> dict:
     return out
 
 
+def _numbers(value, name: str) -> list[float]:
+    """The numbers of a number or of a (nested) list of numbers, flattened.
+
+    Raises:
+        TypeError: an entry is not a number (a bool is none), or a list is empty.
+    """
+    if isinstance(value, list):
+        if not value:
+            raise TypeError(f"{name} must not be an empty list")
+        return [x for v in value for x in _numbers(v, name)]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name}: every entry must be a number, got {value!r}")
+    return [float(value)]
+
+
 def check_ranges(section, where: str = "") -> None:
     """Check every field of a config dataclass against its [`setting`][gp_rhc.config.setting] range.
 
@@ -86,17 +101,19 @@ def check_ranges(section, where: str = "") -> None:
         value = getattr(section, f.name)
         if value is None or (low is None and high is None) or isinstance(value, str):
             continue
+        key = f"{where}.{f.name}" if where else f.name
         lo_open, hi_open = f.metadata["low_open"], f.metadata["high_open"]
-        x = float(value)
-        ok = math.isfinite(x)
-        ok = ok and (low is None or (x > low if lo_open else x >= low))
-        ok = ok and (high is None or (x < high if hi_open else x <= high))
+        ok = True
+        for x in _numbers(value, f"config key `{key}`"):
+            ok = ok and math.isfinite(x)
+            ok = ok and (low is None or (x > low if lo_open else x >= low))
+            ok = ok and (high is None or (x < high if hi_open else x <= high))
         if not ok:
             lo = "-inf" if low is None else f"{low:g}" if isinstance(low, float) else str(low)
             hi = "inf" if high is None else f"{high:g}" if isinstance(high, float) else str(high)
             span = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
-            key = f"{where}.{f.name}" if where else f.name
             kind = "an integer" if isinstance(value, int) else "a finite number"
+            kind = "finite numbers" if isinstance(value, list) else kind
             raise ValueError(f"config key `{key}` must be {kind} in {span}, got {value!r}")
 
 
@@ -107,9 +124,15 @@ class ModelConfig:
     kind: str = setting("exact", doc="exact | sparse | ensemble")
     hyper: str = setting("fixed", doc="fixed hyperparameters, or fitted by marginal likelihood")
     kernel: str = setting("rbf", doc="one of gp_rhc.models.kernels.KERNELS")
-    lengthscale: float = setting(1.0, 0.0, BIG, low_open=True, doc="kernel lengthscale")
-    outputscale: float = setting(0.25, 0.0, BIG, low_open=True, doc="kernel output variance")
-    noise: float = setting(1e-4, 0.0, BIG, low_open=True, doc="observation noise variance")
+    lengthscale: float | list = setting(
+        1.0, 0.0, BIG, low_open=True, doc="kernel lengthscale: a number, [d] per input or [p][d]"
+    )
+    outputscale: float | list = setting(
+        0.25, 0.0, BIG, low_open=True, doc="kernel output variance: a number or [p] per output"
+    )
+    noise: float | list = setting(
+        1e-4, 0.0, BIG, low_open=True, doc="observation noise variance: a number or [p]"
+    )
     members: int = setting(5, 1, 1000, doc="ensemble: networks")
     hidden: int = setting(32, 1, 10**5, doc="ensemble: hidden width")
     epochs: int = setting(300, 1, 10**7, doc="ensemble: Adam steps per episode")
@@ -245,6 +268,7 @@ class RunConfig:
                 f"config key `b` must be a finite number in [0, H = {task.horizon}] (the "
                 f"utility sums H steps of u in [0, 1]), got {self.b!r}"
             )
+        check_hyper_shapes(self.model, task)
         planner = make_planner(task, self.planner, torch.Generator())
         finite = getattr(planner, "policy_class", None) is not None
         for key, off in (("oracle_solves", 1), ("oracle_polish", 0)):
@@ -260,6 +284,35 @@ class RunConfig:
         """The config as a JSON-ready dict (what ``config.json`` holds and the run's hash
         covers; [`config_dict`][gp_rhc.config.config_dict])."""
         return config_dict(self)
+
+
+def _shape(value) -> tuple[int, ...] | None:
+    """The shape of a number (()) or of a rectangular nested list; None if ragged."""
+    if not isinstance(value, list):
+        return ()
+    inner = {_shape(v) for v in value}
+    return (len(value), *inner.pop()) if len(inner) == 1 and None not in inner else None
+
+
+def check_hyper_shapes(m: ModelConfig, task) -> None:
+    """``model.lengthscale`` is a number, [d] (one per input of z = (s, a, abar)) or [p][d]
+    (one row per output); ``outputscale`` and ``noise`` a number or [p] (d =
+    ``task.input_dim``, p = ``task.state_dim``): the shapes ``make_kernel`` takes.
+
+    Raises:
+        ValueError: naming the key, its shape and the shapes the task allows.
+    """
+    d, p = task.input_dim, task.state_dim
+    allowed = {"lengthscale": ((), (d,), (p, d)), "outputscale": ((), (p,)), "noise": ((), (p,))}
+    for key, shapes in allowed.items():
+        shape = _shape(getattr(m, key))
+        if shape not in shapes:
+            given = "a ragged list" if shape is None else f"shape {list(shape)}"
+            ok = " or ".join("a number" if not s else str(list(s)) for s in shapes)
+            raise ValueError(
+                f"config key `model.{key}` is {given}; task {task.name!r} (d = {d} inputs "
+                f"(s, a, abar), p = {p} outputs) takes {ok}"
+            )
 
 
 def choices(cfg: RunConfig) -> list[tuple[str, object, tuple]]:

@@ -1,6 +1,7 @@
 """The paper-code reading scripts against hand-solved cases and a plain loop."""
 
 import csv
+import math
 import os
 
 import pytest
@@ -216,3 +217,52 @@ def test_dominance_scores_every_agent_on_one_draw(tmp_path):
     assert scored[0].robust_reward == scored[1].robust_reward
     assert scored[0].robust_utility == scored[1].robust_utility
     assert verdict(scored)[1] == (0.0 if scored[1].feasible else float("inf"))
+
+
+def log_marginal_likelihood(Z, Y, kernel: dict) -> float:
+    """sum_j log N(y_j; 0, k_j(Z, Z) + noise_j I) for an ARD RBF kernel, written out."""
+    n = Z.shape[0]
+    total = 0.0
+    for j in range(Y.shape[1]):
+        ls = torch.tensor(kernel["lengthscale"][j], dtype=torch.float64)
+        d2 = (((Z[:, None, :] - Z[None, :, :]) / ls) ** 2).sum(-1)
+        K = kernel["outputscale"][j] * torch.exp(-0.5 * d2) + kernel["noise"][j] * torch.eye(n)
+        y = Y[:, j]
+        total += float(
+            -0.5 * y @ torch.linalg.solve(K, y)
+            - 0.5 * torch.linalg.slogdet(K)[1]
+            - 0.5 * n * math.log(2 * math.pi)
+        )
+    return total
+
+
+def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_table(tmp_path):
+    """On a finished tiny run, the fitted kernel's log marginal likelihood (written out
+    above, not gpytorch's) beats the run's fixed kernel on the same data, and the printed
+    [model] table loads as a config whose GP holds exactly those hyperparameters."""
+    from experiments.fit_kernel import as_toml, fit_kernel
+    from gp_rhc.config import config_from_dict, load_config, tomllib
+    from gp_rhc.envs import make
+    from gp_rhc.models.base import build_model
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    cfg = load_config("tests/fixtures/tiny.toml")
+    run(cfg, out)
+    model = torch.load(out / "checkpoint.pt", weights_only=False)["algorithm"].model
+    kernel, n = fit_kernel(out)
+    assert n == model.n == 15
+    fixed = {"lengthscale": [[0.5] * 3], "outputscale": [1.0], "noise": [1e-4]}
+    Z, Y = model.Z, model.Y
+    assert log_marginal_likelihood(Z, Y, kernel) > log_marginal_likelihood(Z, Y, fixed) + 1.0
+    table = tomllib.loads(as_toml(kernel, out, n, 1.0))["model"]
+    loaded = build_model(
+        make("rkhs", horizon=5), config_from_dict(cfg.to_dict() | {"model": table}).model, 0
+    )
+    for key in ("lengthscale", "outputscale", "noise"):
+        got, want = torch.tensor(loaded.diagnostics()[key]), torch.tensor(kernel[key])
+        assert torch.allclose(got, want, rtol=1e-3), key  # printed to 4 significant digits
+    short, m = fit_kernel(out, transitions=10)
+    assert m == 10 and short != kernel
+    with pytest.raises(ValueError, match="--transitions 16: .* holds 15"):
+        fit_kernel(out, transitions=16)

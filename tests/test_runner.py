@@ -127,11 +127,39 @@ def base():
         ({"task_options": {"horizon": "5"}}, ValueError, r"task_options.*`horizon` must be int"),
         ({"task_options": {"horizn": 5}}, ValueError, r"`task_options`: task 'rkhs' has no"),
         ({"planner": 3}, TypeError, r"config section `planner` must be a table"),
+        ({"model": {"lengthscale": [0.5, 0.5]}}, ValueError, r"lengthscale` is shape \[2\]; task"),
+        ({"model": {"lengthscale": [[0.5] * 3, [0.5]]}}, ValueError, r"lengthscale` is a ragged"),
+        (
+            {"model": {"lengthscale": [0.5, -1.0, 0.5]}},
+            ValueError,
+            r"must be finite numbers in \(0",
+        ),
+        ({"model": {"noise": [True]}}, TypeError, r"`model.noise`: every entry must be a number"),
+        ({"model": {"outputscale": []}}, TypeError, r"`model.outputscale` must not be an empty"),
+        ({"model": {"outputscale": [1.0, 1.0]}}, ValueError, r"takes a number or \[1\]$"),
     ],
 )
 def test_config_validation_names_the_key(change, err, message):
     with pytest.raises(err, match=message):
         config_from_dict(base() | change)
+
+
+def test_per_input_hyperparameters_reach_the_model_and_a_number_keeps_its_hash():
+    """model.lengthscale [d] and [p][d], outputscale and noise [p] are what the built GP
+    holds; a number is written to config.json as the number, so every run folder written
+    before lists were allowed keeps its hash."""
+    from gp_rhc.envs import make
+    from gp_rhc.models.base import build_model
+
+    task = make("rkhs")
+    for lengthscale in ([0.5, 2.0, 3.0], [[0.5, 2.0, 3.0]]):
+        m = {"lengthscale": lengthscale, "outputscale": [0.7], "noise": [2e-4]}
+        model = build_model(task, config_from_dict(base() | {"model": m}).model, 0)
+        got = model.diagnostics()
+        assert got["lengthscale"][0] == pytest.approx([0.5, 2.0, 3.0])
+        assert got["outputscale"] == pytest.approx([0.7]) and got["noise"] == pytest.approx([2e-4])
+    plain = config_from_dict(base() | {"model": {"lengthscale": 2}}).to_dict()["model"]
+    assert plain["lengthscale"] == 2.0 and type(plain["lengthscale"]) is float
 
 
 def test_missing_keys_and_bad_toml(tmp_path):

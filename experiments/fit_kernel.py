@@ -1,0 +1,92 @@
+"""Fit a GP kernel by marginal likelihood on a finished run's data, and print it as the
+``[model]`` table of a config that keeps it fixed (theory/README.md choice 66).
+
+A fixed kernel is what the theory assumes (f in the RKHS of a known kernel, one
+confidence set for the whole run), but a guessed one can be far from the data: on
+CartPole one lengthscale of 1 for all inputs makes the posterior mean 10-30 times less
+accurate than the marginal-likelihood kernel (docs/experiments/cartpole.md). This script
+takes the transitions of a pilot run (its ``checkpoint.pt``; the first
+``--transitions`` of them), refits the run's kernel family with ``model.hyper =
+"fitted"`` (one start of botorch's ``fit_gpytorch_mll``, from the run's own
+hyperparameters), and prints lengthscales [p][d], outputscales [p] and noise variances [p]
+with the data they came from. A learner's seeds should not include the pilot's seed.
+
+Run: ``python experiments/fit_kernel.py RUN_FOLDER [--transitions N]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+
+from gp_rhc.config import read_run_config
+from gp_rhc.models.exact import ExactGPModel
+
+
+def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]:
+    """The marginal-likelihood kernel on the run's first ``transitions`` transitions.
+
+    Returns:
+        ({"lengthscale": [p][d], "outputscale": [p], "noise": [p]}, transitions used).
+
+    Raises:
+        ValueError: the run's model is not an exact GP, or it holds fewer transitions.
+    """
+    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    model, m = algo.model, read_run_config(folder).model
+    if not isinstance(model, ExactGPModel):
+        raise ValueError(f"{folder}: model.kind = {m.kind!r}; the fit needs an exact GP")
+    n = model.n if transitions is None else transitions
+    if not 0 < n <= model.n:
+        raise ValueError(f"--transitions {n}: {folder} holds {model.n} transitions")
+    fitted = ExactGPModel(
+        model.input_dim,
+        model.output_dim,
+        kernel=m.kernel,
+        lengthscale=m.lengthscale,
+        outputscale=m.outputscale,
+        noise=m.noise,
+        mean=model.mean,
+        hyper="fitted",
+        angles=getattr(algo.task, "angles", ()) if m.kernel == "rbf_angles" else (),
+    )
+    fitted.set_data(model.Z[:n], model.Y[:n])
+    d = fitted.diagnostics()
+    return {key: d[key] for key in ("lengthscale", "outputscale", "noise")}, n
+
+
+def as_toml(kernel: dict, folder: Path, n: int, seconds: float) -> str:
+    """The fitted kernel as a ``[model]`` table, with its provenance as comments."""
+    cfg = read_run_config(folder)
+
+    def fmt(value) -> str:
+        if isinstance(value, list):
+            return "[" + ", ".join(fmt(v) for v in value) + "]"
+        return f"{value:.4g}"
+
+    lines = [
+        f"# fitted by marginal likelihood (experiments/fit_kernel.py, {seconds:.0f} s) on the",
+        f"# first {n} transitions of {folder.name} ({cfg.task}, {cfg.algorithm}, seed {cfg.seed})",
+        "[model]",
+        f'kind = "exact"\nhyper = "fixed"\nkernel = "{cfg.model.kernel}"',
+    ]
+    lines += [f"{key} = {fmt(value)}" for key, value in kernel.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="a finished (or stopped) run folder")
+    parser.add_argument("--transitions", type=int, default=None, help="default: all")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    kernel, n = fit_kernel(args.folder, args.transitions)
+    print(as_toml(kernel, args.folder, n, time.perf_counter() - t0))
+
+
+if __name__ == "__main__":
+    main()
