@@ -33,7 +33,8 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
         ({"lengthscale": [p][d], "outputscale": [p], "noise": [p]}, transitions used).
 
     Raises:
-        ValueError: the run's model is not an exact GP, or it holds fewer transitions.
+        ValueError: the run's model is not an exact GP, it holds fewer transitions, or the
+            fit failed.
     """
     algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
     model, m = algo.model, read_run_config(folder).model
@@ -53,7 +54,16 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
         hyper="fitted",
         angles=getattr(algo.task, "angles", ()) if m.kernel == "rbf_angles" else (),
     )
-    fitted.set_data(model.Z[:n], model.Y[:n])
+    from botorch.exceptions.errors import ModelFittingError
+
+    try:
+        fitted.set_data(model.Z[:n], model.Y[:n])
+    except ModelFittingError as err:
+        raise ValueError(
+            f"{folder}: the marginal-likelihood fit failed on its first {n} transitions "
+            f"({err}); try other --transitions, or start from another kernel in the run's "
+            "[model]"
+        ) from None
     d = fitted.diagnostics()
     return {key: d[key] for key in ("lengthscale", "outputscale", "noise")}, n
 

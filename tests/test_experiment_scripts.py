@@ -236,10 +236,14 @@ def log_marginal_likelihood(Z, Y, kernel: dict) -> float:
     return total
 
 
-def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_table(tmp_path):
+def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_table(
+    tmp_path, monkeypatch
+):
     """On a finished tiny run, the fitted kernel's log marginal likelihood (written out
     above, not gpytorch's) beats the run's fixed kernel on the same data, and the printed
     [model] table loads as a config whose GP holds exactly those hyperparameters."""
+    from botorch.exceptions.errors import ModelFittingError
+
     from experiments.fit_kernel import as_toml, fit_kernel
     from gp_rhc.config import config_from_dict, load_config, tomllib
     from gp_rhc.envs import make
@@ -266,3 +270,11 @@ def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_t
     assert m == 10 and short != kernel
     with pytest.raises(ValueError, match="--transitions 16: .* holds 15"):
         fit_kernel(out, transitions=16)
+
+    def fail(self, Z, Y):
+        raise ModelFittingError("All attempts to fit the model have failed.")
+
+    with monkeypatch.context() as m:  # a failed fit names the data and the way out
+        m.setattr("gp_rhc.models.exact.ExactGPModel.set_data", fail)
+        with pytest.raises(ValueError, match="fit failed on its first 15 transitions"):
+            fit_kernel(out)
