@@ -278,3 +278,48 @@ def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_t
         m.setattr("gp_rhc.models.exact.ExactGPModel.set_data", fail)
         with pytest.raises(ValueError, match="fit failed on its first 15 transitions"):
             fit_kernel(out)
+
+
+def test_kernel_check_scores_the_run_kernel_twice_alike_and_a_useless_kernel_at_the_prior(
+    tmp_path,
+):
+    """On a finished tiny run (the RKHS world, whose true kernel the run uses): given its
+    own kernel, both rows agree exactly; given a lengthscale of 1e-6, the mean is the
+    prior's 0 off the data, so the error is |f - s| itself, sigma the prior's 1, and the
+    true kernel's error is smaller."""
+    from experiments.kernel_check import check
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    cfg = load_config("tests/fixtures/tiny.toml")
+    run(cfg, out)
+    own = {"lengthscale": 0.5, "outputscale": 1.0, "noise": 1e-4}
+    same = check(out, own, episodes=8)
+    assert same["run kernel"] == same["given kernel"]
+    assert all(math.isfinite(x) for x in (*same["true"], *same["run kernel"]["on_mean"]))
+    useless = check(out, own | {"lengthscale": 1e-6}, episodes=8)
+    prior, true_kernel = useless["given kernel"], useless["run kernel"]
+    assert prior["mean_abs_error"][0] > 2 * true_kernel["mean_abs_error"][0]
+    # sigma = 1 (the prior's) at every query, so the ratio's max is the largest |f - s|,
+    # at least the mean error
+    assert prior["max_error_over_sigma"] >= prior["mean_abs_error"][0]
+    assert prior["on_mean"] != true_kernel["on_mean"]
+
+
+def test_one_step_errors_are_against_the_noiseless_f():
+    """A model whose mean is f(z) - s exactly has error 0 on a noisy world (the noise
+    std is 0.01: against the observed s' the mean error would be about 0.008)."""
+    from experiments.kernel_check import one_step_errors
+    from gp_rhc.envs import make
+    from gp_rhc.policies import agent_policy
+
+    task = make("rkhs", horizon=5)
+
+    class Exact:
+        def predict(self, z):
+            s, a, abar = z[:, :1], z[:, 1:2], z[:, 2:]
+            return task.f(s, a, abar) - s, torch.ones_like(s)
+
+    got = one_step_errors(task, Exact(), agent_policy(task), 16, torch.Generator().manual_seed(0))
+    assert got["mean_abs_error"] == [0.0] and got["max_error_over_sigma"] == 0.0
