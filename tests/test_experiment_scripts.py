@@ -323,3 +323,15 @@ def test_one_step_errors_are_against_the_noiseless_f():
 
     got = one_step_errors(task, Exact(), agent_policy(task), 16, torch.Generator().manual_seed(0))
     assert got["mean_abs_error"] == [0.0] and got["max_error_over_sigma"] == 0.0
+
+
+def test_the_fitted_kernel_sweep_uses_the_committed_pilot_kernel():
+    """fitted_kernel_sweep.toml's [model] is pilot_kernel.toml's, number for number (the
+    file kernel_check.py and the docs cite)."""
+    from gp_rhc.config import read_toml
+
+    pilot = read_toml("experiments/cartpole/pilot_kernel.toml")["model"]
+    sweep = read_toml("experiments/cartpole/fitted_kernel_sweep.toml")
+    model = sweep["variants"]["fitted_kernel"]["model"]
+    assert set(model) == {"lengthscale", "outputscale", "noise"}
+    assert all(model[key] == pilot[key] for key in model)
