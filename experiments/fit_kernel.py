@@ -17,12 +17,14 @@ Run: ``python experiments/fit_kernel.py RUN_FOLDER [--transitions N]``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
 import torch
 
 from gp_rhc.config import read_run_config
+from gp_rhc.models.base import build_model
 from gp_rhc.models.exact import ExactGPModel
 
 
@@ -43,17 +45,7 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
     n = model.n if transitions is None else transitions
     if not 0 < n <= model.n:
         raise ValueError(f"--transitions {n}: {folder} holds {model.n} transitions")
-    fitted = ExactGPModel(
-        model.input_dim,
-        model.output_dim,
-        kernel=m.kernel,
-        lengthscale=m.lengthscale,
-        outputscale=m.outputscale,
-        noise=m.noise,
-        mean=model.mean,
-        hyper="fitted",
-        angles=getattr(algo.task, "angles", ()) if m.kernel == "rbf_angles" else (),
-    )
+    fitted = build_model(algo.task, dataclasses.replace(m, hyper="fitted"), 0)  # empty
     from botorch.exceptions.errors import ModelFittingError
 
     try:
