@@ -44,12 +44,10 @@ def one_step_errors(task, model, policy, episodes: int, gen: torch.Generator) ->
         u = torch.rand(*s.shape[:-1], low.numel(), generator=gen, dtype=low.dtype)
         return low + (high - low) * u
 
-    p, m = task.state_dim, task.action_dim
     with torch.no_grad():
         traj = task.rollout(policy, adversary, n=episodes, generator=gen)
         z = traj.inputs.reshape(-1, task.input_dim)
-        s, a, abar = z[:, :p], z[:, p : p + m], z[:, p + m :]
-        y = task.f(s, a, abar) - s  # the noiseless change: what mu estimates
+        y = task.true_difference(z)  # the noiseless change: what mu estimates
         mu, sigma = model.predict(z)
     err = (mu - y).abs()
     return {
