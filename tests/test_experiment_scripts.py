@@ -325,13 +325,52 @@ def test_one_step_errors_are_against_the_noiseless_f():
     assert got["mean_abs_error"] == [0.0] and got["max_error_over_sigma"] == 0.0
 
 
-def test_the_fitted_kernel_sweep_uses_the_committed_pilot_kernel():
-    """fitted_kernel_sweep.toml's [model] is pilot_kernel.toml's, number for number (the
-    file kernel_check.py and the docs cite)."""
+@pytest.mark.parametrize(
+    "sweep, variant",
+    [("fitted_kernel_sweep", "fitted_kernel"), ("fitted_calibrated_sweep", "fitted_calibrated")],
+)
+def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant):
+    """Each fitted-kernel sweep's [model] is pilot_kernel.toml's, number for number (the
+    file kernel_check.py, calibrate_beta.py and the docs cite)."""
     from gp_rhc.config import read_toml
 
     pilot = read_toml("experiments/cartpole/pilot_kernel.toml")["model"]
-    sweep = read_toml("experiments/cartpole/fitted_kernel_sweep.toml")
-    model = sweep["variants"]["fitted_kernel"]["model"]
+    model = read_toml(f"experiments/cartpole/{sweep}.toml")["variants"][variant]["model"]
     assert set(model) == {"lengthscale", "outputscale", "noise"}
     assert all(model[key] == pilot[key] for key in model)
+
+
+def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp_path):
+    """On a finished tiny run (3 episodes of 5 steps), the ratios after the first episode
+    are those of a GP written out by hand (RBF, zero mean, dense solve) on the episodes
+    before, against f(z) - s; beta is the ceil(target m)-th smallest row maximum."""
+    from experiments.calibrate_beta import calibrated_beta, held_out_ratios
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    run(load_config("tests/fixtures/tiny.toml"), out)
+    algo = torch.load(out / "checkpoint.pt", weights_only=False)["algorithm"]
+    kernel = {"lengthscale": 0.7, "outputscale": 2.0, "noise": 1e-3}  # not the run's
+    ratios, H = held_out_ratios(out, kernel, start=5)
+    assert H == 5 and ratios.shape == (10, 1)
+    Z, Y = algo.model.Z, algo.model.Y
+
+    def rbf(A, B):
+        return 2.0 * torch.exp(-0.5 * (((A[:, None] - B[None]) / 0.7) ** 2).sum(-1))
+
+    want = []
+    for lo in (5, 10):
+        X, y, z = Z[:lo], Y[:lo, 0], Z[lo : lo + 5]
+        K = rbf(X, X) + 1e-3 * torch.eye(lo)
+        mu = rbf(z, X) @ torch.linalg.solve(K, y)
+        var = 2.0 - (rbf(z, X) * torch.linalg.solve(K, rbf(X, z)).T).sum(-1)
+        f = algo.task.true_difference(z)[:, 0]
+        want.append((f - mu).abs() / var.sqrt())
+    assert torch.allclose(ratios[:, 0], torch.cat(want), rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="--start 7: must be a multiple of the episode length 5"):
+        held_out_ratios(out, kernel, start=7)
+    with pytest.raises(ValueError, match="--start 15"):
+        held_out_ratios(out, kernel, start=15)
+    rows = torch.tensor([[0.5, 2.0], [1.0, 1.0], [3.0, 0.1], [0.2, 0.2]])  # maxima 2, 1, 3, 0.2
+    assert [calibrated_beta(rows, t) for t in (0.25, 0.5, 0.75, 1.0)] == [0.2, 1.0, 2.0, 3.0]
