@@ -207,6 +207,13 @@ class LedgerConfig:
         doc="rounds of local search of pi* on the ledger's own objective after each solve; 0 off",
         omit_default=True,
     )
+    oracle_polish_margin: float = setting(
+        0.0,
+        0.0,
+        10.0,
+        doc="the polish keeps pi*'s robust J_u this many standard errors above b",
+        omit_default=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -271,6 +278,11 @@ class RunConfig:
         check_hyper_shapes(self.model, task)
         planner = make_planner(task, self.planner, torch.Generator())
         finite = getattr(planner, "policy_class", None) is not None
+        if self.ledger.oracle_polish_margin and not self.ledger.oracle_polish:
+            raise ValueError(
+                f"config key `ledger.oracle_polish_margin` = {self.ledger.oracle_polish_margin}"
+                " has no effect without the polish; set ledger.oracle_polish > 0, or remove it"
+            )
         for key, off in (("oracle_solves", 1), ("oracle_polish", 0)):
             value = getattr(self.ledger, key)
             if finite and value != off:

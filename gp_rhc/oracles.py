@@ -25,7 +25,7 @@ from gp_rhc.evolution import ESAscent, population_sums
 from gp_rhc.hallucination import CommonNoise, Estimate, rollout_sums, true_step
 from gp_rhc.policies import AffinePolicy, BoxPolicy, Population
 from gp_rhc.solvers import Player, best_responses, check_program, play_round, rectified
-from gp_rhc.validation import require_int
+from gp_rhc.validation import require_float, require_int
 
 
 def mean_model_task(task, model):
@@ -249,11 +249,14 @@ def score_candidates(
     tolerance: float = 1e-6,
     grid_points: int = 0,
     iters: int = 200,
+    margin: float = 0.0,
 ) -> Oracle:
     """Score every candidate agent by best responses (J_r and J_u, one batch each, of
     ``iters`` gradient steps) and return the best as an [`Oracle`][gp_rhc.oracles.Oracle]:
     the feasible one of largest robust reward, else the least infeasible. ``sources``
-    names where each candidate came from."""
+    names where each candidate came from. With ``margin`` = m > 0 a candidate counts as
+    feasible only when its robust J_u less m standard errors still meets b (choice 65)."""
+    require_float("margin", margin, low=0.0)
     pop = Population.of(candidates)
     kw = dict(restarts=br_restarts, generator=generator, grid_points=grid_points, iters=iters)
     R, _ = best_responses(task, pop, adversary, "J_r", noise, **kw)
@@ -261,7 +264,8 @@ def score_candidates(
     sources = sources or ["given"] * len(candidates)
     best: Oracle | None = None
     for k, cand in enumerate(candidates):
-        feasible = float(U[k].value) >= b - tolerance
+        slack = margin * U[k].se if margin else 0.0  # se is NaN for one sequence
+        feasible = float(U[k].value) - slack >= b - tolerance
         o = Oracle(copy.deepcopy(cand), R[k], U[k], feasible, b, sources[k])
         if best is None or _better(o, best):
             best = o
@@ -327,6 +331,7 @@ def polish_pi_star(
     br_restarts: int = 4,
     generator: torch.Generator | None = None,
     grid_points: int = 0,
+    margin: float = 0.0,
 ) -> Oracle:
     """pi* refined by local search on the ledger's own objective (theory/README.md
     choice 65).
@@ -350,12 +355,16 @@ def polish_pi_star(
         rounds: rounds of search (0 returns ``start`` scored on ``noise``).
         candidates: agents drawn a round.
         step: the first round's standard deviation, in parameter units.
+        margin: standard errors of robust J_u kept above b: a candidate is feasible only
+            when J_u - margin se >= b on ``noise``. At a binding constraint the search
+            otherwise ends on b itself, where fresh noise can put it below b.
 
     Returns:
         The final incumbent as an [`Oracle`][gp_rhc.oracles.Oracle], scored in the last
-        round; ``unconstrained_reward`` and ``max_utility`` are the largest of ``start``'s
-        and of every round's, ``candidates`` adds the agents scored, and ``source`` is
-        ``start.source`` + ", polished".
+        round (``feasible``: robust J_u >= b, without the margin); ``unconstrained_reward``
+        and ``max_utility`` are the largest of ``start``'s and of every round's,
+        ``candidates`` adds the agents scored, and ``source`` is ``start.source`` +
+        ", polished".
     """
     gen = generator or torch.Generator().manual_seed(0)
     P = require_int("candidates", candidates)
@@ -375,12 +384,13 @@ def polish_pi_star(
             1e-6,
             grid_points,
             br_iters,
+            margin,
         )
 
     best = score([start.policy])
     unconstrained, utility, scored = start.unconstrained_reward, start.max_utility, 0
     sigma = float(step)
-    for _ in range(require_int("rounds", rounds)):
+    for _ in range(require_int("rounds", rounds, 0)):
         theta = best.policy.vector()
         draws = theta + sigma * torch.randn(P, theta.numel(), generator=gen, dtype=theta.dtype)
         o = score([best.policy] + [_with_vector(best.policy, th) for th in draws])
@@ -392,6 +402,7 @@ def polish_pi_star(
         if sigma < best_scale:
             break
     best.source = f"{start.source}, polished"
+    best.feasible = float(best.robust_utility.value) >= start.b - 1e-6  # b itself, no margin
     best.unconstrained_reward = _largest(unconstrained, best.unconstrained_reward)
     best.max_utility = _largest(utility, best.max_utility)
     best.candidates = start.candidates + scored

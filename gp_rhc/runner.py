@@ -188,7 +188,8 @@ def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
     [`solve_oracle`][gp_rhc.runner.solve_oracle]): its noise, restarts and scoring, then,
     with ``ledger.oracle_polish`` = n > 0, n rounds of
     [`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on a fresh draw of 4 x
-    ``eval_particles`` noise sequences from the same generator (theory/README.md
+    ``eval_particles`` noise sequences from the same generator, keeping robust J_u
+    ``ledger.oracle_polish_margin`` standard errors above b (theory/README.md
     choice 65)."""
     gen = generator(seed, ORACLE_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
@@ -236,6 +237,7 @@ def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
         br_restarts=cfg.ledger.br_restarts,
         generator=gen,
         grid_points=cfg.ledger.grid_points,
+        margin=cfg.ledger.oracle_polish_margin,
     )
 
 

@@ -176,6 +176,33 @@ def test_the_mean_model_task_steps_by_the_gp_mean_and_keeps_the_rest():
     assert torch.equal(twin.r(s, a, abar), task.r(s, a, abar))
 
 
+def test_polish_margin_keeps_robust_utility_standard_errors_above_a_binding_b():
+    """The binding 3-step RKHS world with noise (std 0.2, 16 sequences, b = 0.4): without
+    a margin the polish ends on b (robust J_u within 2 se of it); with margin 2 its answer
+    keeps J_u - 2 se >= b on the polish noise, and its flag is plain feasibility."""
+    from gp_rhc.oracles import polish_pi_star, score_candidates
+
+    task = make("rkhs", horizon=3, noise_std=0.2, hazard=0.3, b=0.4)
+    noise = CommonNoise.draw(task, 16, torch.Generator().manual_seed(0))
+    pol, adv = agent_policy(task), adversary_policy(task)
+    ends = {}
+    for margin in (0.0, 2.0):
+        gen = torch.Generator().manual_seed(0)
+        start = score_candidates(task, [pol], adv, 0.4, noise, ["zero"], 4, gen)
+        ends[margin] = polish_pi_star(
+            task, start, adv, noise, 12, br_iters=50, generator=gen, margin=margin
+        )
+    u0, se0 = float(ends[0.0].robust_utility.value), ends[0.0].robust_utility.se
+    u2, se2 = float(ends[2.0].robust_utility.value), ends[2.0].robust_utility.se
+    assert ends[0.0].feasible and 0.4 <= u0 < 0.4 + 2 * se0  # on b, by the polish draw
+    assert ends[2.0].feasible and u2 - 2 * se2 >= 0.4
+    # the margin-free answer, not feasible by the margin, is still flagged feasible
+    again = polish_pi_star(task, ends[0.0], adv, noise, 0, br_iters=50, margin=2.0)
+    assert again.feasible and float(again.robust_utility.value) < 0.4 + 2 * se0
+    with pytest.raises(ValueError, match="margin"):
+        score_candidates(task, [pol], adv, 0.4, noise, margin=-1.0)
+
+
 def test_polish_climbs_from_an_infeasible_start_to_the_exact_grid_solution():
     """Known answer: the binding 3-step RKHS world of the test above (b = 0.4: the grid's
     pi* has robust reward 1.66, the unconstrained optimum 1.86). From the zero agent,

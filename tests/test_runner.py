@@ -399,3 +399,26 @@ def test_ledger_oracle_polish_refines_pi_star_by_the_ledgers_protocol(tmp_path):
     assert oracle_inputs(plain, 1.8) != oracle_inputs(polish, 1.8)
     with pytest.raises(ValueError, match="`ledger.oracle_polish` = 3: planner 'exact'"):
         load_config(TINY, planner={"kind": "exact"}, ledger={"oracle_polish": 3})
+
+
+def test_ledger_oracle_polish_margin_reaches_the_polish_and_needs_it(monkeypatch):
+    """``ledger.oracle_polish_margin`` is handed to the polish, enters pi*'s inputs only
+    when set, and without ``ledger.oracle_polish`` it is refused, naming both keys."""
+    from gp_rhc.envs import make
+    from gp_rhc.runner import oracle_inputs, solve_pi_star
+
+    seen = []
+    monkeypatch.setattr(
+        "gp_rhc.runner.polish_pi_star", lambda *a, **kw: seen.append(kw["margin"]) or a[1]
+    )
+    weak = {"grid_points": 0, "oracle_iters": 1, "oracle_restarts": 1, "oracle_polish": 1}
+    plain = load_config(TINY, b=1.8, ledger=weak)
+    margin = load_config(TINY, b=1.8, ledger={**weak, "oracle_polish_margin": 2.0})
+    task = make(plain.task, **plain.task_options)
+    for cfg in (plain, margin):
+        solve_pi_star(task, cfg, 1.8, 0)
+    assert seen == [0.0, 2.0]
+    assert "oracle_polish_margin" not in plain.to_dict()["ledger"]
+    assert oracle_inputs(plain, 1.8) != oracle_inputs(margin, 1.8)
+    with pytest.raises(ValueError, match="`ledger.oracle_polish_margin` = 2.0 has no effect"):
+        load_config(TINY, ledger={"oracle_polish_margin": 2.0})
