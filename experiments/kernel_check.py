@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 
 from gp_rhc.config import config_from_dict, read_run_config, read_toml
+from gp_rhc.envs.base import uniform_policy
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.models.base import build_model
 from gp_rhc.oracles import mean_model_task
@@ -38,12 +39,7 @@ def one_step_errors(task, model, policy, episodes: int, gen: torch.Generator) ->
     """Mean |mu - (f - s)| per output [p] and the largest |mu - (f - s)| / sigma (f - s the
     noiseless change), at the states of ``episodes`` true episodes of ``policy`` against a
     uniformly random adversary."""
-    low, high = task.adversary_low, task.adversary_high
-
-    def adversary(s: torch.Tensor) -> torch.Tensor:
-        u = torch.rand(*s.shape[:-1], low.numel(), generator=gen, dtype=low.dtype)
-        return low + (high - low) * u
-
+    adversary = uniform_policy(task.adversary_low, task.adversary_high, gen)
     with torch.no_grad():
         traj = task.rollout(policy, adversary, n=episodes, generator=gen)
         z = traj.inputs.reshape(-1, task.input_dim)

@@ -251,17 +251,9 @@ class Task:
         step and episode on their boxes, from the task's initial states (a warm-up's data
         D_0; theory/README.md choice 54). The initial states, actions and noise all come
         from ``generator``."""
-
-        def uniform(low: torch.Tensor, high: torch.Tensor):
-            def act(s: torch.Tensor) -> torch.Tensor:
-                u = torch.rand(*s.shape[:-1], low.numel(), generator=generator, dtype=low.dtype)
-                return low + (high - low) * u
-
-            return act
-
         return self.rollout(
-            uniform(self.action_low, self.action_high),
-            uniform(self.adversary_low, self.adversary_high),
+            uniform_policy(self.action_low, self.action_high, generator),
+            uniform_policy(self.adversary_low, self.adversary_high, generator),
             n,
             generator,
         )
@@ -344,3 +336,14 @@ class Task:
                 k: {"value": v.value, "method": v.method} for k, v in self.lipschitz.items()
             },
         }
+
+
+def uniform_policy(low: torch.Tensor, high: torch.Tensor, generator: torch.Generator | None):
+    """A policy that ignores the state: actions drawn i.i.d. uniformly on the box
+    [low, high] (each [m]) for every state of a batch [..., p], from ``generator``."""
+
+    def act(s: torch.Tensor) -> torch.Tensor:
+        u = torch.rand(*s.shape[:-1], low.numel(), generator=generator, dtype=low.dtype)
+        return low + (high - low) * u
+
+    return act
