@@ -24,8 +24,9 @@ from pathlib import Path
 import torch
 
 from gp_rhc.calibration import recalibrate_beta
-from gp_rhc.config import config_from_dict, read_run_config, read_toml
+from gp_rhc.config import config_from_dict, read_toml
 from gp_rhc.models.base import build_model
+from gp_rhc.runner import load_ended_run
 
 
 def held_out_ratios(folder: Path, kernel: dict, start: int) -> tuple[torch.Tensor, int]:
@@ -41,8 +42,7 @@ def held_out_ratios(folder: Path, kernel: dict, start: int) -> tuple[torch.Tenso
     Raises:
         ValueError: ``start`` is not a whole number of episodes, or leaves nothing to score.
     """
-    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
-    cfg = read_run_config(folder)
+    algo, cfg = load_ended_run(folder)
     m = config_from_dict(cfg.to_dict() | {"model": kernel}).model  # checked as a config
     task, Z, Y = algo.task, algo.model.Z, algo.model.Y
     H = task.horizon

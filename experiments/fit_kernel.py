@@ -26,6 +26,7 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.models.base import build_model
 from gp_rhc.models.exact import ExactGPModel
+from gp_rhc.runner import load_ended_run
 
 
 def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]:
@@ -38,8 +39,8 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
         ValueError: the run's model is not an exact GP, it holds fewer transitions, or the
             fit failed.
     """
-    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
-    model, m = algo.model, read_run_config(folder).model
+    algo, cfg = load_ended_run(folder)
+    model, m = algo.model, cfg.model
     if not isinstance(model, ExactGPModel):
         raise ValueError(f"{folder}: model.kind = {m.kind!r}; the fit needs an exact GP")
     n = model.n if transitions is None else transitions

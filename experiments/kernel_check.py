@@ -23,13 +23,12 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.config import config_from_dict, read_run_config, read_toml
+from gp_rhc.config import config_from_dict, read_toml
 from gp_rhc.envs.base import uniform_policy
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.models.base import build_model
 from gp_rhc.oracles import mean_model_task
-from gp_rhc.policies import agent_policy
-from gp_rhc.runner import robust_values
+from gp_rhc.runner import load_ended_run, load_pi_star, robust_values
 from gp_rhc.seeding import generator
 
 PATH_STREAM, EVAL_STREAM = 11, 7  # pi*'s held-out path; the robust values' one draw
@@ -59,12 +58,10 @@ def check(folder: Path, kernel: dict, episodes: int = 64) -> dict:
         {"run": ..., "n": transitions, "true": (J_r, J_u) of pi* on f, and per kernel
         ("run kernel", "given kernel"): one-step errors and "on_mean": (J_r, J_u)}.
     """
-    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
-    cfg = read_run_config(folder)
+    algo, cfg = load_ended_run(folder)
     given = config_from_dict(cfg.to_dict() | {"model": kernel}).model  # checked as a config
     task = algo.task
-    star = agent_policy(task, cfg.planner.policy)
-    star.load_state_dict(torch.load(folder / "oracle.pt", weights_only=False)["policy"])
+    star = load_pi_star(folder, task, cfg)
     gen = generator(cfg.seed, EVAL_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     state = gen.get_state()

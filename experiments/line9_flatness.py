@@ -41,6 +41,7 @@ from gp_rhc.evolution import hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.planners import PlanningProblem
 from gp_rhc.plotting import load_runs, series_of
+from gp_rhc.runner import load_ended_run
 
 RANDOM_AGENTS, RANDOM_SCALE = 6, 0.3
 
@@ -85,7 +86,7 @@ class Line9:
     """
 
     def __init__(self, folder: Path) -> None:
-        self.algo = algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
+        self.algo = algo = load_ended_run(folder)[0]
         planner = algo.planner
         problem = PlanningProblem(
             algo.task,

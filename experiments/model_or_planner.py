@@ -32,12 +32,10 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.config import read_run_config
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.oracles import mean_model_task
 from gp_rhc.plotting import load_runs
-from gp_rhc.policies import agent_policy
-from gp_rhc.runner import oracle_seed, robust_values, solve_pi_star
+from gp_rhc.runner import load_ended_run, load_pi_star, oracle_seed, robust_values, solve_pi_star
 from gp_rhc.seeding import generator
 
 EVAL_STREAM = 7  # the fresh noise of the true-f scoring (one draw, every agent alike)
@@ -45,8 +43,8 @@ EVAL_STREAM = 7  # the fresh noise of the true-f scoring (one draw, every agent 
 
 def probe(folder: Path, restarts: int | None, iters: int | None) -> dict:
     """The three agents' robust values on the true f for the run in ``folder``."""
-    algo = torch.load(folder / "checkpoint.pt", weights_only=False)["algorithm"]
-    cfg = read_run_config(folder)
+    algo, cfg = load_ended_run(folder)
+    star = load_pi_star(folder, algo.task, cfg)  # the run's own config, before the budget
     ledger = dataclasses.replace(
         cfg.ledger,
         oracle_restarts=restarts or cfg.ledger.oracle_restarts,
@@ -55,8 +53,6 @@ def probe(folder: Path, restarts: int | None, iters: int | None) -> dict:
     cfg = dataclasses.replace(cfg, ledger=ledger)
     task, b = algo.task, algo.b
     found = solve_pi_star(mean_model_task(task, algo.model), cfg, b, oracle_seed(cfg))
-    star = agent_policy(task, cfg.planner.policy)
-    star.load_state_dict(torch.load(folder / "oracle.pt", weights_only=False)["policy"])
     gen = generator(cfg.seed, EVAL_STREAM)
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     agents = [algo.policy, found.policy, star]

@@ -640,6 +640,45 @@ def run(
     return summary
 
 
+def load_ended_run(folder: str | Path):
+    """A run folder's algorithm as its last checkpoint left it, and its config.
+
+    For the reading scripts (``experiments/``): the checkpoint is checked against the
+    folder's ``config.json``, so a folder mixed from two runs is refused.
+
+    Returns:
+        (the algorithm of ``checkpoint.pt``: its model on the run's data, its policies
+        and planner; the [`RunConfig`][gp_rhc.config.RunConfig] of ``config.json``).
+
+    Raises:
+        IntegrityError: no ``config.json``, no ``checkpoint.pt`` (no episode ended yet),
+            or a checkpoint of another config; the message names the folder.
+    """
+    folder = Path(folder)
+    if not (folder / "config.json").exists():
+        raise IntegrityError(f"{folder} holds no gp-rhc run (no config.json)")
+    saved = read_run_config(folder)
+    path = folder / "checkpoint.pt"
+    if not path.exists():
+        raise IntegrityError(
+            f"{folder} holds no checkpoint.pt: no episode of the run has ended; run or "
+            "resume it first"
+        )
+    state = load_artifact(path, "the checkpoint", config_hash(saved))
+    return state["algorithm"], config_from_dict(saved)
+
+
+def load_pi_star(folder: str | Path, task, cfg: RunConfig):
+    """The run's pi* (its ``oracle.pt``, checked against the run's config) as an agent of
+    the run's policy class; IntegrityError naming the folder when it has none."""
+    path = Path(folder) / "oracle.pt"
+    if not path.exists():
+        raise IntegrityError(f"{folder} holds no oracle.pt (ledger.oracle = false?)")
+    star = agent_policy(task, cfg.planner.policy)
+    star.load_state_dict(load_artifact(path, "the oracle", config_hash(cfg.to_dict()))["policy"])
+    return star
+
+
 def oracle_summary(record: dict | None) -> dict:
     """The oracle's facts for ``summary.json``: its robust reward and utility, feasibility
     and margin against b, where it came from, and how far the constraint binds."""

@@ -64,6 +64,35 @@ def test_reused_folder_of_another_config_is_refused_then_overwritten(done, tmp_p
     assert csv_text(done).splitlines()[1:] != before.splitlines()[1:]
 
 
+def test_the_reading_scripts_load_a_run_only_when_its_files_belong_together(done, tmp_path):
+    """``load_ended_run`` and ``load_pi_star`` give a finished run's model and pi*; a
+    folder whose config.json was swapped for another run's, one stopped before its first
+    checkpoint, and one without an oracle are refused with the folder named."""
+    from gp_rhc.runner import load_ended_run, load_pi_star
+
+    algo, cfg = load_ended_run(done)
+    assert algo.model.n == 15 and cfg.seed == 0
+    want = torch.load(done / "oracle.pt", weights_only=False)["policy"]
+    star = load_pi_star(done, algo.task, cfg)
+    assert all(torch.equal(star.state_dict()[k], v) for k, v in want.items())
+    mixed = tmp_path / "mixed"
+    shutil.copytree(done, mixed)
+    saved = json.loads((mixed / "config.json").read_text())
+    (mixed / "config.json").write_text(json.dumps({**saved, "seed": 1}))
+    with pytest.raises(IntegrityError, match="checkpoint.pt .* belongs to another configuration"):
+        load_ended_run(mixed)
+    with pytest.raises(IntegrityError, match="oracle.pt .* belongs to another configuration"):
+        load_pi_star(mixed, algo.task, load_config(TINY, seed=1))
+    (done / "checkpoint.pt").unlink()
+    (done / "oracle.pt").unlink()
+    with pytest.raises(IntegrityError, match=f"{done} holds no checkpoint.pt"):
+        load_ended_run(done)
+    with pytest.raises(IntegrityError, match="holds no oracle.pt"):
+        load_pi_star(done, algo.task, cfg)
+    with pytest.raises(IntegrityError, match="no config.json"):
+        load_ended_run(tmp_path / "nothing")
+
+
 def test_a_folder_without_a_run_is_refused(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(IntegrityError, match="holds no gp-rhc run"):
