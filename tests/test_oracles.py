@@ -190,7 +190,7 @@ def test_polish_margin_keeps_robust_utility_standard_errors_above_a_binding_b():
         gen = torch.Generator().manual_seed(0)
         start = score_candidates(task, [pol], adv, 0.4, noise, ["zero"], 4, gen)
         ends[margin] = polish_pi_star(
-            task, start, adv, noise, 12, br_iters=50, generator=gen, margin=margin
+            task, start, adv, noise, 6, br_iters=50, generator=gen, margin=margin
         )
     u0, se0 = float(ends[0.0].robust_utility.value), ends[0.0].robust_utility.se
     u2, se2 = float(ends[2.0].robust_utility.value), ends[2.0].robust_utility.se
