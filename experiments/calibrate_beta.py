@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.calibration import recalibrate_beta
+from gp_rhc.calibration import coverage, recalibrate_beta
 from gp_rhc.config import config_from_dict, read_toml
 from gp_rhc.models.base import build_model
 from gp_rhc.runner import load_ended_run
@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> None:
     for name, row in zip(("median", "90%", "99%"), q, strict=True):
         print(f"# {name} of |f - s - mu| / sigma per output: " + ", ".join(f"{x:.2f}" for x in row))
     print("# largest per scored episode: " + ", ".join(f"{x:.2f}" for x in worst))
-    print(f"# joint coverage at beta = 1: {float((ratios <= 1).all(-1).double().mean()):.3f}")
+    at_one = coverage(ratios, torch.zeros_like(ratios), torch.ones_like(ratios), 1.0)["joint"]
+    print(f"# joint coverage at beta = 1: {at_one:.3f}")
     print(f'[beta]\nschedule = "constant"\nvalue = {beta:.4g}  # joint coverage {args.target:g}')
 
 
