@@ -10,8 +10,12 @@ takes the transitions of a pilot run (its ``checkpoint.pt``; the first
 "fitted"`` (one start of botorch's ``fit_gpytorch_mll``, from the run's own
 hyperparameters), and prints lengthscales [p][d], outputscales [p] and noise variances [p]
 with the data they came from. A learner's seeds should not include the pilot's seed.
+``--kernel rbf_angles --angles I ...`` fits the kernel periodic in those inputs of z
+instead of the run's family (theory/README.md choice 68); the fit starts from the run's
+hyperparameters.
 
-Run: ``python experiments/fit_kernel.py RUN_FOLDER [--transitions N]``
+Run: ``python experiments/fit_kernel.py RUN_FOLDER [--transitions N] [--kernel NAME]
+[--angles I ...]``
 """
 
 from __future__ import annotations
@@ -23,21 +27,32 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.config import read_run_config
+from gp_rhc.config import config_from_dict, read_run_config
 from gp_rhc.models.base import build_model
 from gp_rhc.models.exact import ExactGPModel
 from gp_rhc.runner import load_ended_run
 
 
-def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]:
+def fit_kernel(
+    folder: Path, transitions: int | None = None, kernel: str | None = None, angles=None
+) -> tuple[dict, int]:
     """The marginal-likelihood kernel on the run's first ``transitions`` transitions.
 
+    Args:
+        folder: a finished (or stopped) run with an exact GP.
+        transitions: the first n transitions (None: all).
+        kernel: the family to fit (None: the run's ``model.kernel``).
+        angles: ``rbf_angles``: the angle inputs of z (None: the run's ``model.angles``,
+            else the task's).
+
     Returns:
-        ({"lengthscale": [p][d], "outputscale": [p], "noise": [p]}, transitions used).
+        ({"kernel": name, "lengthscale": [p][d] ([p][d + k] with k angles: the
+        embedding's), "outputscale": [p], "noise": [p]}, plus "angles" where given;
+        transitions used).
 
     Raises:
-        ValueError: the run's model is not an exact GP, it holds fewer transitions, or the
-            fit failed.
+        ValueError: the run's model is not an exact GP, it holds fewer transitions, the
+            kernel or angles are not valid for the task, or the fit failed.
     """
     algo, cfg = load_ended_run(folder)
     model, m = algo.model, cfg.model
@@ -46,6 +61,13 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
     n = model.n if transitions is None else transitions
     if not 0 < n <= model.n:
         raise ValueError(f"--transitions {n}: {folder} holds {model.n} transitions")
+    family = {"kernel": m.kernel if kernel is None else kernel}
+    if angles is not None:
+        family["angles"] = list(angles)
+    try:  # checked as a config: the kernel's name, the angles and the start's shapes
+        m = config_from_dict(cfg.to_dict() | {"model": cfg.to_dict()["model"] | family}).model
+    except ValueError as err:
+        raise ValueError(f"--kernel/--angles: {err}") from None
     fitted = build_model(algo.task, dataclasses.replace(m, hyper="fitted"), 0)  # empty
     from botorch.exceptions.errors import ModelFittingError
 
@@ -58,7 +80,7 @@ def fit_kernel(folder: Path, transitions: int | None = None) -> tuple[dict, int]
             "[model]"
         ) from None
     d = fitted.diagnostics()
-    return {key: d[key] for key in ("lengthscale", "outputscale", "noise")}, n
+    return family | {key: d[key] for key in ("lengthscale", "outputscale", "noise")}, n
 
 
 def as_toml(kernel: dict, folder: Path, n: int, seconds: float) -> str:
@@ -68,13 +90,13 @@ def as_toml(kernel: dict, folder: Path, n: int, seconds: float) -> str:
     def fmt(value) -> str:
         if isinstance(value, list):
             return "[" + ", ".join(fmt(v) for v in value) + "]"
-        return f"{value:.4g}"
+        return f'"{value}"' if isinstance(value, str) else f"{value:.4g}"
 
     lines = [
         f"# fitted by marginal likelihood (experiments/fit_kernel.py, {seconds:.0f} s) on the",
         f"# first {n} transitions of {folder.name} ({cfg.task}, {cfg.algorithm}, seed {cfg.seed})",
         "[model]",
-        f'kind = "exact"\nhyper = "fixed"\nkernel = "{cfg.model.kernel}"',
+        'kind = "exact"\nhyper = "fixed"',
     ]
     lines += [f"{key} = {fmt(value)}" for key, value in kernel.items()]
     return "\n".join(lines)
@@ -84,10 +106,17 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a finished (or stopped) run folder")
     parser.add_argument("--transitions", type=int, default=None, help="default: all")
+    parser.add_argument("--kernel", default=None, help="the family to fit (default: the run's)")
+    parser.add_argument(
+        "--angles", type=int, nargs="+", default=None, help="rbf_angles: angle inputs of z"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    kernel, n = fit_kernel(args.folder, args.transitions)
+    try:
+        kernel, n = fit_kernel(args.folder, args.transitions, args.kernel, args.angles)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
     print(as_toml(kernel, args.folder, n, time.perf_counter() - t0))
 
 

@@ -133,6 +133,11 @@ class ModelConfig:
     noise: float | list = setting(
         1e-4, 0.0, BIG, low_open=True, doc="observation noise variance: a number or [p]"
     )
+    angles: list | None = setting(
+        None,
+        doc="rbf_angles: the inputs of z that are angles (default: the task's Task.angles)",
+        omit_default=True,
+    )
     members: int = setting(5, 1, 1000, doc="ensemble: networks")
     hidden: int = setting(32, 1, 10**5, doc="ensemble: hidden width")
     epochs: int = setting(300, 1, 10**7, doc="ensemble: Adam steps per episode")
@@ -306,16 +311,52 @@ def _shape(value) -> tuple[int, ...] | None:
     return (len(value), *inner.pop()) if len(inner) == 1 and None not in inner else None
 
 
+def kernel_angles(m: ModelConfig, task) -> tuple[int, ...]:
+    """The inputs of z = (s, a, abar) that the ``rbf_angles`` kernel embeds as (cos, sin):
+    ``model.angles`` where set, else the task's ``Task.angles`` (theory/README.md, choice
+    68); () for the other kernels."""
+    if m.kernel != "rbf_angles":
+        return ()
+    return tuple(getattr(task, "angles", ())) if m.angles is None else tuple(m.angles)
+
+
 def check_hyper_shapes(m: ModelConfig, task) -> None:
     """``model.lengthscale`` is a number, [d] (one per input of z = (s, a, abar)) or [p][d]
-    (one row per output); ``outputscale`` and ``noise`` a number or [p] (d =
-    ``task.input_dim``, p = ``task.state_dim``): the shapes ``make_kernel`` takes.
+    (one row per output), and with ``rbf_angles`` also [p][d + k], the embedding's own
+    (cos and sin of each of the k angles apart, as a marginal-likelihood fit leaves them);
+    ``outputscale`` and ``noise`` a number or [p] (d = ``task.input_dim``, p =
+    ``task.state_dim``): the shapes ``make_kernel`` takes. ``model.angles`` lists
+    distinct inputs of z and needs ``kernel = "rbf_angles"``.
 
     Raises:
         ValueError: naming the key, its shape and the shapes the task allows.
     """
     d, p = task.input_dim, task.state_dim
-    allowed = {"lengthscale": ((), (d,), (p, d)), "outputscale": ((), (p,)), "noise": ((), (p,))}
+    if m.angles is not None:
+        ok = all(isinstance(k, int) and not isinstance(k, bool) for k in m.angles)
+        if not (ok and m.angles and len(set(m.angles)) == len(m.angles)):
+            raise ValueError(
+                f"config key `model.angles` must be a list of distinct input indices, got "
+                f"{m.angles!r}"
+            )
+        if not all(0 <= k < d for k in m.angles):
+            raise ValueError(
+                f"config key `model.angles` = {m.angles}: task {task.name!r} has d = {d} "
+                "inputs (s, a, abar), indices 0 to d - 1"
+            )
+        if m.kernel != "rbf_angles":
+            raise ValueError(
+                f'config key `model.angles` is read by kernel = "rbf_angles" only (this '
+                f"one is {m.kernel!r}); set the kernel or remove the key"
+            )
+    k = len(kernel_angles(m, task))
+    if m.kernel == "rbf_angles" and not k:
+        raise ValueError(
+            f'config key `model.kernel` = "rbf_angles": task {task.name!r} declares no angles '
+            '(Task.angles); name the angle inputs of z in model.angles, or use kernel = "rbf"'
+        )
+    ls = ((), (d,), (p, d)) + (((p, d + k),) if k else ())
+    allowed = {"lengthscale": ls, "outputscale": ((), (p,)), "noise": ((), (p,))}
     for key, shapes in allowed.items():
         shape = _shape(getattr(m, key))
         if shape not in shapes:

@@ -280,6 +280,40 @@ def test_fit_kernel_raises_the_marginal_likelihood_and_prints_a_loadable_model_t
             fit_kernel(out)
 
 
+def test_fit_kernel_fits_the_angle_kernel_it_is_asked_for_and_prints_it(tmp_path):
+    """``--kernel rbf_angles --angles 0`` on the tiny run (whose task has no angles): the
+    fit's log marginal likelihood, written out above on explicitly embedded inputs (cos
+    z0, sin z0, z1, z2) with the embedding's four lengthscales, beats the start's, and the
+    printed table loads into a GP with that kernel, those angles and hyperparameters."""
+    from experiments.fit_kernel import as_toml, fit_kernel
+    from gp_rhc.config import config_from_dict, load_config, tomllib
+    from gp_rhc.envs import make
+    from gp_rhc.models.base import build_model
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    cfg = load_config("tests/fixtures/tiny.toml")
+    run(cfg, out)
+    model = torch.load(out / "checkpoint.pt", weights_only=False)["algorithm"].model
+    kernel, n = fit_kernel(out, kernel="rbf_angles", angles=[0])
+    assert kernel["kernel"] == "rbf_angles" and kernel["angles"] == [0]
+    assert torch.tensor(kernel["lengthscale"]).shape == (1, 4)
+    Z, Y = model.Z, model.Y
+    E = torch.stack([torch.cos(Z[:, 0]), torch.sin(Z[:, 0]), Z[:, 1], Z[:, 2]], -1)
+    start = {"lengthscale": [[0.5] * 4], "outputscale": [1.0], "noise": [1e-4]}
+    assert log_marginal_likelihood(E, Y, kernel) > log_marginal_likelihood(E, Y, start) + 1.0
+    table = tomllib.loads(as_toml(kernel, out, n, 1.0))["model"]
+    assert table["kernel"] == "rbf_angles" and table["angles"] == [0]
+    loaded = build_model(
+        make("rkhs", horizon=5), config_from_dict(cfg.to_dict() | {"model": table}).model, 0
+    )
+    assert loaded.kernel.base_kernel.angles == (0,)
+    got, want = loaded.diagnostics()["lengthscale"], kernel["lengthscale"]
+    assert torch.allclose(torch.tensor(got), torch.tensor(want), rtol=1e-3)
+    with pytest.raises(ValueError, match="--kernel/--angles: .*model.angles"):
+        fit_kernel(out, kernel="rbf", angles=[0])
+
+
 def test_kernel_check_scores_the_run_kernel_twice_alike_and_a_useless_kernel_at_the_prior(
     tmp_path,
 ):

@@ -86,8 +86,10 @@ def build_model(task, config, seed: int) -> DynamicsModel:
 
 
 def _gp(cls, task, m, seed: int, **extra):
-    if m.kernel == "rbf_angles":  # periodic in the task's angles
-        extra["angles"] = getattr(task, "angles", ())
+    if m.kernel == "rbf_angles":  # periodic in model.angles (default: the task's angles)
+        from gp_rhc.config import kernel_angles
+
+        extra["angles"] = kernel_angles(m, task)
     return cls(
         task.input_dim,
         task.state_dim,

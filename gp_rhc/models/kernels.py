@@ -64,7 +64,9 @@ def make_kernel(
     ``lengthscale`` is a number, a [d] vector shared by all outputs, or a [p, d] matrix;
     ``outputscale`` is a number or a [p] vector. The linear kernel has no lengthscale.
     ``"rbf_angles"`` is the RBF periodic in the inputs ``angles``
-    ([`AngleEmbedding`][gp_rhc.models.kernels.AngleEmbedding]).
+    ([`AngleEmbedding`][gp_rhc.models.kernels.AngleEmbedding]); its lengthscale may also
+    be the embedding's own, [p, d + len(angles)] (an angle's cos and sin apart, as a
+    marginal-likelihood fit leaves them).
     """
     require_choice("kernel", name, KERNELS)
     angles = tuple(int(k) for k in angles)
@@ -91,12 +93,14 @@ def make_kernel(
         ls = torch.as_tensor(lengthscale, dtype=torch.float64)
         if ls.dim() < 2 and ls.numel() in (1, input_dim):
             ls = ls.expand(output_dim, input_dim)
-        if ls.shape != (output_dim, input_dim) or not (ls > 0).all():
+        embedded = name == "rbf_angles" and ls.shape == (output_dim, input_dim + len(angles))
+        if not (embedded or ls.shape == (output_dim, input_dim)) or not (ls > 0).all():
+            extra = f" or [{output_dim}, {input_dim + len(angles)}]" if angles else ""
             raise ValueError(
                 f"`lengthscale` must be positive, a number, [{input_dim}] or "
-                f"[{output_dim}, {input_dim}]; got shape {tuple(ls.shape)}"
+                f"[{output_dim}, {input_dim}]{extra}; got shape {tuple(ls.shape)}"
             )
-        if name == "rbf_angles":
+        if name == "rbf_angles" and not embedded:
             ls = embedded_lengthscale(ls, angles)
         base.lengthscale = ls.reshape(output_dim, 1, ls.shape[-1])
     if name == "rbf_angles":

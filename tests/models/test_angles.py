@@ -61,3 +61,60 @@ def test_the_config_builds_the_task_angles_or_says_why_not():
     assert model.kernel.base_kernel.angles == (0,)
     with pytest.raises(ValueError, match="rbf_angles"):
         build_model(make("rkhs"), cfg.model, 0)
+
+
+def cartpole_angles(**model):
+    return load_config(
+        "experiments/cartpole/run.toml",
+        model={"kernel": "rbf_angles", "angles": [2]} | model,
+        episodes=1,
+    )
+
+
+def test_model_angles_makes_cartpole_periodic_in_theta_by_the_chord_formula():
+    """CartPole declares no angles (its reward is not periodic in theta), but its f - s
+    is: ``model.angles = [2]`` embeds theta alone. Reference: the RBF with theta's
+    squared distance replaced by the chord's, 4 sin^2((th - th') / 2), written out here."""
+    from gp_rhc.models.kernels import evaluate
+
+    task = make("cartpole", horizon=50)
+    ls = torch.tensor([0.7, 1.3, 0.9, 2.0, 1.1, 0.6, 1.7], dtype=torch.float64)
+    cfg = cartpole_angles(lengthscale=ls.tolist(), outputscale=0.3)
+    assert cfg.model.angles == [2] and cfg.to_dict()["model"]["angles"] == [2]
+    assert "angles" not in load_config("experiments/cartpole/run.toml").to_dict()["model"]
+    kernel = build_model(task, cfg.model, 0).kernel
+    g = torch.Generator().manual_seed(3)
+    z1 = torch.randn(9, 7, generator=g, dtype=torch.float64) * 3
+    z2 = torch.randn(11, 7, generator=g, dtype=torch.float64) * 3
+    diff = z1[:, None, :] - z2[None, :, :]
+    sq = (diff / ls) ** 2
+    sq[..., 2] = 4 * torch.sin(diff[..., 2] / 2) ** 2 / ls[2] ** 2
+    want = 0.3 * torch.exp(-0.5 * sq.sum(-1))
+    got = evaluate(kernel, z1, z2)
+    assert got.shape == (4, 9, 11)
+    assert torch.allclose(got, want.expand(4, 9, 11), atol=1e-12)
+    turn = torch.zeros(7, dtype=torch.float64)
+    turn[2] = 2 * torch.pi
+    assert torch.allclose(evaluate(kernel, z1 + turn, z2), got, atol=1e-12)
+    assert (evaluate(kernel, z1 + turn.roll(-2), z2) - got).abs().max() > 1e-3  # x is not
+
+
+def test_model_angles_and_the_embedded_lengthscale_are_checked_at_load():
+    """The embedding's own lengthscale [p][d + k] (a fit's) is taken as given; wrong
+    angles, angles without the kernel, and an angle kernel on a task without angles are
+    refused at load time, naming the key."""
+    rows = [[0.5 + 0.1 * i + j for i in range(8)] for j in range(4)]  # d + 1 = 8 per output
+    model = build_model(make("cartpole", horizon=50), cartpole_angles(lengthscale=rows).model, 0)
+    assert torch.allclose(
+        torch.tensor(model.diagnostics()["lengthscale"], dtype=torch.float64),
+        torch.tensor(rows, dtype=torch.float64),
+    )
+    with pytest.raises(ValueError, match=r"model.lengthscale.*\[4, 8\]"):
+        cartpole_angles(lengthscale=[r + [1.0] for r in rows])
+    for angles, match in (([7], "indices 0 to d - 1"), ([2, 2], "distinct"), ([], "distinct")):
+        with pytest.raises(ValueError, match=rf"model.angles.*{match}"):
+            cartpole_angles(angles=angles)
+    with pytest.raises(ValueError, match='model.angles.*"rbf_angles" only'):
+        cartpole_angles(kernel="rbf")
+    with pytest.raises(ValueError, match="model.kernel.*declares no angles"):
+        load_config("experiments/cartpole/run.toml", model={"kernel": "rbf_angles"}, episodes=1)
