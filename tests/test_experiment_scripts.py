@@ -360,18 +360,25 @@ def test_one_step_errors_are_against_the_noiseless_f():
 
 
 @pytest.mark.parametrize(
-    "sweep, variant",
-    [("fitted_kernel_sweep", "fitted_kernel"), ("fitted_calibrated_sweep", "fitted_calibrated")],
+    "sweep, variant, kernel",
+    [
+        ("fitted_kernel_sweep", "fitted_kernel", "pilot_kernel"),
+        ("fitted_calibrated_sweep", "fitted_calibrated", "pilot_kernel"),
+        ("angle_kernel_sweep", "angle_kernel", "pilot_angle_kernel"),
+    ],
 )
-def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant):
-    """Each fitted-kernel sweep's [model] is pilot_kernel.toml's, number for number (the
-    file kernel_check.py, calibrate_beta.py and the docs cite)."""
+def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant, kernel):
+    """Each fitted-kernel sweep's [model] is its pilot kernel file's, number for number
+    (the file kernel_check.py, calibrate_beta.py and the docs cite), the run.toml's exact
+    GP with fixed hyperparameters aside."""
     from gp_rhc.config import read_toml
 
-    pilot = read_toml("experiments/cartpole/pilot_kernel.toml")["model"]
+    pilot = read_toml(f"experiments/cartpole/{kernel}.toml")["model"]
     model = read_toml(f"experiments/cartpole/{sweep}.toml")["variants"][variant]["model"]
-    assert set(model) == {"lengthscale", "outputscale", "noise"}
-    assert all(model[key] == pilot[key] for key in model)
+    assert pilot.pop("kind") == "exact" and pilot.pop("hyper") == "fixed"
+    assert model == {
+        key: value for key, value in pilot.items() if key != "kernel" or value != "rbf"
+    }
 
 
 def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp_path):
