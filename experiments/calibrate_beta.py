@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from gp_rhc.calibration import coverage, recalibrate_beta
-from gp_rhc.config import config_from_dict, read_toml
+from gp_rhc.config import read_toml, with_model
 from gp_rhc.models.base import build_model
 from gp_rhc.runner import load_ended_run
 
@@ -43,7 +43,7 @@ def held_out_ratios(folder: Path, kernel: dict, start: int) -> tuple[torch.Tenso
         ValueError: ``start`` is not a whole number of episodes, or leaves nothing to score.
     """
     algo, cfg = load_ended_run(folder)
-    m = config_from_dict(cfg.to_dict() | {"model": kernel}).model  # checked as a config
+    m = with_model(cfg, kernel).model
     task, Z, Y = algo.task, algo.model.Z, algo.model.Y
     H = task.horizon
     if start % H or not 0 < start < Z.shape[0]:

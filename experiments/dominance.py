@@ -28,10 +28,10 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
+from gp_rhc.oracles import FEASIBILITY_TOLERANCE
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, record_path
-from gp_rhc.runner import FEASIBILITY_TOLERANCE
 from gp_rhc.solvers import best_responses
 
 

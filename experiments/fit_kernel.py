@@ -27,7 +27,7 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.config import config_from_dict, read_run_config
+from gp_rhc.config import read_run_config, with_model
 from gp_rhc.models.base import build_model
 from gp_rhc.models.exact import ExactGPModel
 from gp_rhc.runner import load_ended_run
@@ -65,7 +65,7 @@ def fit_kernel(
     if angles is not None:
         family["angles"] = list(angles)
     try:  # checked as a config: the kernel's name, the angles and the start's shapes
-        m = config_from_dict(cfg.to_dict() | {"model": cfg.to_dict()["model"] | family}).model
+        m = with_model(cfg, cfg.to_dict()["model"] | family).model
     except ValueError as err:
         raise ValueError(f"--kernel/--angles: {err}") from None
     fitted = build_model(algo.task, dataclasses.replace(m, hyper="fitted"), 0)  # empty

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.config import config_from_dict, read_toml
+from gp_rhc.config import read_toml, with_model
 from gp_rhc.envs.base import uniform_policy
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.models.base import build_model
@@ -59,7 +59,7 @@ def check(folder: Path, kernel: dict, episodes: int = 64) -> dict:
         ("run kernel", "given kernel"): one-step errors and "on_mean": (J_r, J_u)}.
     """
     algo, cfg = load_ended_run(folder)
-    given = config_from_dict(cfg.to_dict() | {"model": kernel}).model  # checked as a config
+    given = with_model(cfg, kernel).model
     task = algo.task
     star = load_pi_star(folder, task, cfg)
     gen = generator(cfg.seed, EVAL_STREAM)

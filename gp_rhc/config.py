@@ -303,6 +303,13 @@ class RunConfig:
         return config_dict(self)
 
 
+def with_model(cfg: RunConfig, model: dict) -> RunConfig:
+    """``cfg`` with its ``[model]`` table replaced by ``model`` (keys left out take their
+    defaults), checked as a whole config: a kernel table read from a file is refused,
+    naming the key, before anything uses it."""
+    return config_from_dict(cfg.to_dict() | {"model": model})
+
+
 def _shape(value) -> tuple[int, ...] | None:
     """The shape of a number (()) or of a rectangular nested list; None if ragged."""
     if not isinstance(value, list):

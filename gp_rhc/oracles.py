@@ -27,6 +27,10 @@ from gp_rhc.policies import AffinePolicy, BoxPolicy, Population
 from gp_rhc.solvers import Player, best_responses, check_program, play_round, rectified
 from gp_rhc.validation import require_float, require_int
 
+#: robust J_u >= b - FEASIBILITY_TOLERANCE counts as feasible (the oracle's solves, the
+#: ledger's regret causes and the dominance check alike)
+FEASIBILITY_TOLERANCE = 1e-6
+
 
 def mean_model_task(task, model):
     """A copy of ``task`` whose f is a GP's posterior mean, f(s, a, abar) = s + mu(z), so
@@ -101,7 +105,7 @@ def oracle_pi_star(
     spread: float = 4.0,
     br_restarts: int = 6,
     lr: float = 0.1,
-    tolerance: float = 1e-6,
+    tolerance: float = FEASIBILITY_TOLERANCE,
     generator: torch.Generator | None = None,
     grid_points: int = 17,
     es_rounds: int = 0,
@@ -246,7 +250,7 @@ def score_candidates(
     sources: list[str] | None = None,
     br_restarts: int = 6,
     generator: torch.Generator | None = None,
-    tolerance: float = 1e-6,
+    tolerance: float = FEASIBILITY_TOLERANCE,
     grid_points: int = 0,
     iters: int = 200,
     margin: float = 0.0,
@@ -381,7 +385,7 @@ def polish_pi_star(
             sources,
             br_restarts,
             gen,
-            1e-6,
+            FEASIBILITY_TOLERANCE,
             grid_points,
             br_iters,
             margin,
@@ -402,7 +406,8 @@ def polish_pi_star(
         if sigma < best_scale:
             break
     best.source = f"{start.source}, polished"
-    best.feasible = float(best.robust_utility.value) >= start.b - 1e-6  # b itself, no margin
+    # the flag is b itself, no margin
+    best.feasible = float(best.robust_utility.value) >= start.b - FEASIBILITY_TOLERANCE
     best.unconstrained_reward = _largest(unconstrained, best.unconstrained_reward)
     best.max_utility = _largest(utility, best.max_utility)
     best.candidates = start.candidates + scored

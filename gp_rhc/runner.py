@@ -49,6 +49,7 @@ from gp_rhc.integrity import (
 from gp_rhc.metrics import COLUMNS, Ledger, instantaneous_regret, verify_rows, violation
 from gp_rhc.models.base import hyperparameters_of
 from gp_rhc.oracles import (
+    FEASIBILITY_TOLERANCE,
     Oracle,
     best_of_solves,
     oracle_pi_star,
@@ -270,9 +271,6 @@ def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfi
         )
         out.append(est)
     return list(zip(*out, strict=True))
-
-
-FEASIBILITY_TOLERANCE = 1e-6  # robust J_u >= b - tolerance counts as feasible
 
 
 def regret_cause(regret: float, robust_J_u: float, b: float) -> str:
