@@ -85,17 +85,20 @@ def gamma_rate(
     """Asymptotic order of gamma_T (constants dropped), for overlays.
 
     linear: d log T; SE: (log T)^{d+1}; Matern-nu: T^{d/(2nu+d)} (log T)^{2nu/(2nu+d)}
-    (Srinivas et al. 2010; Vakili et al. 2021).
+    (Srinivas et al. 2010; Vakili et al. 2021). ``rbf_angles`` is the SE kernel on the
+    embedded inputs (each angle as cos, sin), so ``d`` is the embedding's dimension, d + k
+    for k angles: the inputs lie on a compact subset of R^(d + k), where the SE rate
+    bounds gamma_T (theory/README.md choice 68).
     """
     T = torch.as_tensor(T, dtype=torch.float64)
     logT = torch.log(T.clamp_min(math.e))
     if kernel == "linear":
         return d * logT
-    if kernel == "rbf":
+    if kernel in ("rbf", "rbf_angles"):
         return logT ** (d + 1)
     if kernel.startswith("matern"):
         nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}.get(kernel, nu)
         if nu is None:
             raise ValueError(f"unknown Matern kernel {kernel!r}: pass `nu`")
         return T ** (d / (2 * nu + d)) * logT ** (2 * nu / (2 * nu + d))
-    raise ValueError(f"`kernel` must be linear, rbf or matern*, got {kernel!r}")
+    raise ValueError(f"`kernel` must be linear, rbf, rbf_angles or matern*, got {kernel!r}")

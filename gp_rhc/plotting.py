@@ -511,9 +511,11 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
         _band(ax[0], table, label, "info_gain", t, m_info, w, color=color, clip=(0.0, None))
         t, m, w = mean_band([r.col("Gamma") for r in group])
         _band(ax[1], table, label, "Gamma", t, m, w, color=color, clip=(0.0, None))
-        d = group[0].task.input_dim
+        kernel, task = cfg["model"]["kernel"], group[0].task
+        angles = cfg["model"].get("angles", task.angles) if kernel == "rbf_angles" else ()
+        d = task.input_dim + len(angles)  # the embedding's inputs (gamma_rate)
         n = t * H
-        rate = gamma_rate(cfg["model"]["kernel"], torch.tensor(n, dtype=torch.float64), d).numpy()
+        rate = gamma_rate(kernel, torch.tensor(n, dtype=torch.float64), d).numpy()
         # the rate curve goes through I_T's last point (it is drawn on I_T's panel)
         scaled = rate * m_info[-1] / rate[-1] if rate[-1] > 0 else rate
         ax[0].plot(

@@ -67,6 +67,7 @@ def test_rates_have_their_shapes():
     T = torch.tensor([10.0, 100.0])
     assert torch.allclose(gamma_rate("linear", T, d=3), 3 * torch.log(T))
     assert torch.allclose(gamma_rate("rbf", T, d=2), torch.log(T) ** 3)
+    assert torch.allclose(gamma_rate("rbf_angles", T, d=3), torch.log(T) ** 4)  # embedded d
     nu, d = 2.5, 3
     expected = T ** (d / (2 * nu + d)) * torch.log(T) ** (2 * nu / (2 * nu + d))
     assert torch.allclose(gamma_rate("matern52", T, d=d), expected)

@@ -175,3 +175,19 @@ def test_the_tie_break_table_counts_plans_that_played_the_mean_model_agent():
     lines = summarize_module().tie_break_section([RunData(Path("s0"), cfg, rows)])
     assert "| rhc_ucrl | 3 | 67% | 0.1 |" in lines
     assert summarize_module().tie_break_section([RunData(Path("s0"), cfg, [{"regret": "1"}])]) == []
+
+
+def test_the_information_rate_of_an_angle_kernel_counts_the_embedded_inputs(tmp_path):
+    """``rbf_angles`` on the tiny RKHS run with ``model.angles = [0]``: the rate curve is
+    the SE rate in the embedding's d + 1 = 4 inputs, (log n)^5 through n = 5, 10, 15
+    (the sweep's figures once refused the kernel's name)."""
+    from gp_rhc.plotting import load_runs, plot_information
+
+    tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
+    model = {"kernel": "rbf_angles", "angles": [0], "lengthscale": 0.5, "noise": 1e-4}
+    run(load_config(tiny, model=model, ledger={"oracle": False}), tmp_path / "run")
+    png = plot_information(load_runs(tmp_path / "run"), tmp_path / "fig")
+    with open(png.with_suffix(".csv")) as fh:
+        rate = [float(r["mean"]) for r in csv.DictReader(fh) if r["series"] == "rate"]
+    want = [(math.log(n) / math.log(15)) ** 5 for n in (5, 10, 15)]
+    assert np.allclose(np.array(rate) / rate[-1], want, rtol=1e-9)
