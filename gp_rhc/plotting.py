@@ -501,6 +501,7 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
     rate of gamma_T (constants dropped, scaled to the last point of I_T)."""
     import torch
 
+    from gp_rhc.config import ModelConfig, kernel_angles
     from gp_rhc.information import gamma_rate
 
     fig, ax = _subplots(2, "Information gain I_T and the paper's Gamma_T")
@@ -512,7 +513,7 @@ def plot_information(runs: list[RunData], out_dir: Path) -> Path:
         t, m, w = mean_band([r.col("Gamma") for r in group])
         _band(ax[1], table, label, "Gamma", t, m, w, color=color, clip=(0.0, None))
         kernel, task = cfg["model"]["kernel"], group[0].task
-        angles = cfg["model"].get("angles", task.angles) if kernel == "rbf_angles" else ()
+        angles = kernel_angles(ModelConfig(**cfg["model"]), task)
         d = task.input_dim + len(angles)  # the embedding's inputs (gamma_rate)
         n = t * H
         rate = gamma_rate(kernel, torch.tensor(n, dtype=torch.float64), d).numpy()

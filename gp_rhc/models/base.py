@@ -12,6 +12,8 @@ from typing import Protocol, runtime_checkable
 
 import torch
 
+from gp_rhc.config import kernel_angles
+
 
 @runtime_checkable
 class DynamicsModel(Protocol):
@@ -87,8 +89,6 @@ def build_model(task, config, seed: int) -> DynamicsModel:
 
 def _gp(cls, task, m, seed: int, **extra):
     if m.kernel == "rbf_angles":  # periodic in model.angles (default: the task's angles)
-        from gp_rhc.config import kernel_angles
-
         extra["angles"] = kernel_angles(m, task)
     return cls(
         task.input_dim,
