@@ -10,10 +10,20 @@ of the folder (the runs' ``oracle.pt``), by best responses of ``br_iters`` steps
 sequences and starts for every agent. pi* **dominates** when no agent that is robustly
 feasible on this draw has a larger robust J_r than the best pi*.
 
+Where pi* does not dominate, ``--polish ROUNDS`` solves it again **from the agents of the
+check** (theory/README.md choice 69): the best of them by the oracle's rule (feasible and
+largest robust J_r, on a fresh draw) starts ROUNDS rounds of
+[`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on that draw, keeping robust J_u
+``--margin`` standard errors above b. The answer is printed as the config line
+``oracle_policy = [...]`` of the ``[ledger]`` table (a run with it takes that pi* instead of
+solving one), and every agent and it are scored once more on a third draw, the verdict
+printed on that one.
+
 Run: ``python experiments/dominance.py RESULTS_FOLDER [--top 12] [--particles 64]
-[--br-iters 200] [--br-restarts 8] [--seed 0] [--oracle OTHER_PI_STAR.pt ...]`` (a sweep's
-``out``; every run in it must share the task and b; ``--oracle`` adds another solve of
-pi* for the same task and b, e.g. another sweep's ``oracles/oracle_<key>.pt``).
+[--br-iters 200] [--br-restarts 8] [--seed 0] [--oracle OTHER_PI_STAR.pt ...]
+[--polish ROUNDS [--margin 2] [--candidates 8]]`` (a sweep's ``out``; every
+run in it must share the task and b; ``--oracle`` adds another solve of pi* for the same
+task and b, e.g. another sweep's ``oracles/oracle_<key>.pt``).
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
-from gp_rhc.oracles import FEASIBILITY_TOLERANCE
+from gp_rhc.oracles import FEASIBILITY_TOLERANCE, Oracle, polish_pi_star, score_candidates
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import EpisodeRecord, record_path
@@ -76,11 +86,11 @@ def collect(
             records += [torch.load(path, weights_only=False) for path in extra]
         for record in records:
             key = record.get("oracle_key", record["config_hash"])  # a pooled file: its key
-            if key not in oracles:
+            if (key, record["source"]) not in oracles:  # a polished pi* shares its key
                 star = agent_policy(task, cfg.planner.policy)
                 star.load_state_dict(record["policy"])
                 name = f"pi* {key[:8]} ({record['source']})"
-                oracles[key] = (name, record["robust_reward"], star, True)
+                oracles[key, record["source"]] = (name, record["robust_reward"], star, True)
         for row in rows:
             if float(row["robust_J_u"]) >= b - FEASIBILITY_TOLERANCE:
                 played.append((float(row["robust_J_r"]), run, int(row["episode"])))
@@ -117,6 +127,40 @@ def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: 
     ]
 
 
+def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
+    """pi* again, from the check's agents (theory/README.md choice 69): the best of them by
+    the oracle's rule on a fresh draw of ``args.particles`` sequences (seed
+    ``args.seed + 2``), refined by ``rounds`` rounds of
+    [`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on the same draw, robust J_u kept
+    ``args.margin`` standard errors above b. Its ``source`` names the agent it started
+    from."""
+    gen = torch.Generator().manual_seed(args.seed + 2)
+    noise = CommonNoise.draw(task, args.particles, gen)
+    kw = dict(generator=gen, margin=args.margin)
+    start = score_candidates(
+        task,
+        [policy for _, _, policy, _ in agents],
+        adversary_policy(task),
+        b,
+        noise,
+        [f"best of the dominance check: {name}" for name, *_ in agents],
+        args.br_restarts,
+        iters=args.br_iters,
+        **kw,
+    )
+    return polish_pi_star(
+        task,
+        start,
+        adversary_policy(task),
+        noise,
+        rounds,
+        candidates=args.candidates,
+        br_iters=args.br_iters,
+        br_restarts=args.br_restarts,
+        **kw,
+    )
+
+
 def verdict(scored: list[Scored]) -> tuple[bool, float]:
     """(pi* dominates, margin): the margin is the best pi*'s robust J_r minus the largest
     robust J_r of a played agent feasible on this draw (inf when none is)."""
@@ -137,10 +181,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--br-iters", type=int, default=200, help="best-response steps")
     parser.add_argument("--br-restarts", type=int, default=8, help="best-response starts")
     parser.add_argument("--seed", type=int, default=0, help="seed of the check's draw")
+    parser.add_argument("--polish", type=int, default=0, help="rounds of a new pi*'s polish")
+    parser.add_argument("--margin", type=float, default=2.0, help="J_u's margin (in se)")
+    parser.add_argument("--candidates", type=int, default=8, help="agents a polish round")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     task, b, agents = collect(args.folder, args.top, args.oracle)
-    scored = rescore(task, b, agents, args.particles, args.br_iters, args.br_restarts, args.seed)
+    seed = args.seed
+    if args.polish:
+        o = polish(task, b, agents, args.polish, args)
+        R, U = float(o.robust_reward.value), float(o.robust_utility.value)
+        print(f"pi* polished from {o.source!r}: robust J_r {R:.4f}, J_u {U:.4f} on its draw")
+        print(f"[ledger]\noracle_policy = {[float(v) for v in o.policy.vector()]}\n")
+        agents.append(("pi* (the polish)", R, o.policy, True))
+        seed = args.seed + 4  # the verdict on a draw neither the check nor the polish used
+    scored = rescore(task, b, agents, args.particles, args.br_iters, args.br_restarts, seed)
     print("| agent | recorded robust J_r | robust J_r | robust J_u | feasible |")
     print("|---|---|---|---|---|")
     for s in scored:

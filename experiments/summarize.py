@@ -68,7 +68,8 @@ def lemma_shares(group) -> dict:
 def oracle_cells(summaries: list[dict], group) -> str:
     """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs
     (on its own solve's noise) and in what share of episodes it missed b on the fresh
-    evaluation noise, the binding gap, and the episodes in which a played policy beat it;
+    evaluation noise, the binding gap, and the episodes in which a played policy beat it
+    (and those a larger draw did not confirm, ``ledger.switch_particles``);
     "unknown" in each where the runs solved no oracle (``ledger.oracle = false``)."""
     b = summaries[0]["b"]
     feasible = [s.get("oracle_feasible") for s in summaries]
@@ -76,6 +77,9 @@ def oracle_cells(summaries: list[dict], group) -> str:
         return f"| unknown | unknown / {b:.3g} | unknown (no oracle) | unknown | unknown "
     n_feasible = sum(bool(f) for f in feasible)
     beaten = sum(len(s.get("episodes_oracle_beaten", [])) for s in summaries)
+    noise = sum(len(s.get("episodes_beaten_on_draw_only", [])) for s in summaries)
+    if noise:  # ledger.switch_particles: a larger draw refused these switches
+        beaten = f"{beaten} (and {noise} on their own draw only)"
     gap = [s.get("binding_gap", math.nan) for s in summaries]
     flag = "" if n_feasible == len(summaries) else " **(regret against the least-infeasible)**"
     return (

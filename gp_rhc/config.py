@@ -219,6 +219,20 @@ class LedgerConfig:
         doc="the polish keeps pi*'s robust J_u this many standard errors above b",
         omit_default=True,
     )
+    oracle_policy: list | None = setting(
+        None,
+        doc="pi* given as the agent's parameter vector (scored, not solved), e.g. the one "
+        "experiments/dominance.py --polish prints",
+        omit_default=True,
+    )
+    switch_particles: int = setting(
+        0,
+        0,
+        10**6,
+        doc="noise sequences of the fresh draw that must confirm a played policy beating "
+        "the comparator before it replaces it; 0: the episode's own draw decides",
+        omit_default=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -288,6 +302,7 @@ class RunConfig:
                 f"config key `ledger.oracle_polish_margin` = {self.ledger.oracle_polish_margin}"
                 " has no effect without the polish; set ledger.oracle_polish > 0, or remove it"
             )
+        check_oracle_policy(self, task)
         for key, off in (("oracle_solves", 1), ("oracle_polish", 0)):
             value = getattr(self.ledger, key)
             if finite and value != off:
@@ -301,6 +316,34 @@ class RunConfig:
         """The config as a JSON-ready dict (what ``config.json`` holds and the run's hash
         covers; [`config_dict`][gp_rhc.config.config_dict])."""
         return config_dict(self)
+
+
+def check_oracle_policy(cfg: RunConfig, task) -> None:
+    """``ledger.oracle_policy``, where set, is a list of finite numbers, one per parameter
+    of the agent's class, and replaces the solve (no ``oracle_solves``, ``oracle_polish``;
+    an oracle at all)."""
+    import math
+
+    from gp_rhc.policies import agent_policy
+
+    given = cfg.ledger.oracle_policy
+    if given is None:
+        return
+    n = agent_policy(task, cfg.planner.policy).vector().numel()
+    ok = isinstance(given, list) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in given
+    )
+    if not ok or len(given) != n:
+        raise ValueError(
+            f"config key `ledger.oracle_policy` must be {n} finite numbers (the parameters of "
+            f"task {task.name!r}'s {cfg.planner.policy!r} agent), got {given!r}"
+        )
+    for key, off in (("oracle", True), ("oracle_solves", 1), ("oracle_polish", 0)):
+        if getattr(cfg.ledger, key) != off:
+            raise ValueError(
+                f"config key `ledger.{key}` = {getattr(cfg.ledger, key)}: ledger.oracle_policy "
+                f"gives pi*, nothing is solved; set ledger.{key} = {off} or remove oracle_policy"
+            )
 
 
 def with_model(cfg: RunConfig, model: dict) -> RunConfig:

@@ -91,6 +91,23 @@ class Oracle:
     max_utility: float = math.nan
     candidates: int = 1
 
+    def record(self) -> dict:
+        """The fields an oracle record (``oracle.pt``) keeps of this solve: robust
+        reward and utility (values), ``feasible``, ``b``, ``source``,
+        ``unconstrained_reward``, ``max_robust_utility``, ``candidates`` and ``policy``
+        (its state dict)."""
+        return {
+            "robust_reward": float(self.robust_reward.value),
+            "robust_utility": float(self.robust_utility.value),
+            "feasible": self.feasible,
+            "b": self.b,
+            "source": self.source,
+            "unconstrained_reward": self.unconstrained_reward,
+            "max_robust_utility": self.max_utility,
+            "candidates": self.candidates,
+            "policy": self.policy.state_dict(),
+        }
+
 
 def oracle_pi_star(
     task,

@@ -63,6 +63,7 @@ from gp_rhc.seeding import (
     INIT_STREAM,
     ORACLE_STREAM,
     SELECTION_STREAM,
+    SWITCH_STREAM,
     WARMUP_STREAM,
     generator,
 )
@@ -123,6 +124,7 @@ def oracle_inputs(cfg: RunConfig, b: float) -> dict:
     learner = ("algorithm", "episodes", "warmup_episodes", "lam", "lam_kappa", "label")
     for key in (*learner, "model", "beta"):
         inputs.pop(key, None)
+    inputs["ledger"].pop("switch_particles", None)  # the comparator's switch, not pi*
     inputs.update(seed=oracle_seed(cfg), b=b)
     return inputs
 
@@ -142,6 +144,8 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     alone), and pi* is the best of their answers scored together on fresh noise
     ([`best_of_solves`][gp_rhc.oracles.best_of_solves]; theory/README.md choice 60).
     """
+    if cfg.ledger.oracle_policy is not None:
+        return given_oracle(task, cfg, b)
     seeds = [oracle_seed(cfg) + j for j in range(cfg.ledger.oracle_solves)]
     solves = [solve_pi_star(task, cfg, b, seed) for seed in seeds]
     o = solves[0]
@@ -160,15 +164,7 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
             grid_points=cfg.ledger.grid_points,
         )
     return {
-        "robust_reward": float(o.robust_reward.value),
-        "robust_utility": float(o.robust_utility.value),
-        "feasible": o.feasible,
-        "b": b,
-        "source": o.source,
-        "unconstrained_reward": o.unconstrained_reward,
-        "max_robust_utility": o.max_utility,
-        "candidates": o.candidates,
-        "policy": o.policy.state_dict(),
+        **o.record(),
         "seed": oracle_seed(cfg),
         "solves": len(solves),
         # each solve's answer on its own noise: (seed, robust J_r, robust J_u, feasible)
@@ -177,6 +173,32 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
             for s, seed in zip(solves, seeds, strict=True)
         ],
     }
+
+
+def given_oracle(task, cfg: RunConfig, b: float) -> dict:
+    """pi* given by ``ledger.oracle_policy`` (theory/README.md choice 69), scored as a
+    solve's answer is (best responses of the ledger's protocol on ``eval_particles``
+    sequences of the oracle seed's stream) but not solved: ``source`` "given", and
+    ``unconstrained_reward`` NaN (no candidate but pi* was scored, so how far b binds is
+    unknown)."""
+    gen = generator(oracle_seed(cfg), ORACLE_STREAM)
+    noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
+    policy = agent_policy(task, cfg.planner.policy)
+    policy.set_vector(torch.tensor(cfg.ledger.oracle_policy, dtype=policy.vector().dtype))
+    o = score_candidates(
+        task,
+        [policy],
+        adversary_policy(task),
+        b,
+        noise,
+        ["given (ledger.oracle_policy)"],
+        cfg.ledger.br_restarts,
+        gen,
+        grid_points=cfg.ledger.grid_points,
+        iters=cfg.ledger.br_iters,
+    )
+    o.unconstrained_reward = math.nan
+    return {**o.record(), "seed": oracle_seed(cfg), "solves": 0, "solve_values": []}
 
 
 # pi* among several solves is picked on this many times the ledger's noise sequences, so
@@ -276,7 +298,9 @@ def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfi
 def regret_cause(regret: float, robust_J_u: float, b: float) -> str:
     """Why an episode's regret is negative: the played policy is robustly infeasible (it
     may legitimately beat a feasible pi*), or the oracle was beaten (a defect of the
-    comparator); "" when the regret is >= 0 or unknown."""
+    comparator); "" when the regret is >= 0 or unknown. With ``ledger.switch_particles``
+    an "oracle beaten" that a larger draw does not confirm becomes "beaten on its draw
+    only" ([`switch_comparator`][gp_rhc.runner.switch_comparator])."""
     if not regret < 0:
         return ""
     return "played infeasible" if robust_J_u < b - FEASIBILITY_TOLERANCE else "oracle beaten"
@@ -343,6 +367,29 @@ class Comparator:
     source: str
 
 
+def confirm_switch(task, record, comparator: Comparator, b: float, cfg: RunConfig) -> dict:
+    """Does the policy played in ``record``'s episode, which beat the comparator on the
+    episode's draw while robustly feasible, beat it on a larger draw too (theory/README.md
+    choice 69)? Both are scored by the ledger's protocol
+    ([`robust_values`][gp_rhc.runner.robust_values], from the played adversary) on
+    ``ledger.switch_particles`` fresh noise sequences of stream ``SWITCH_STREAM`` + t.
+    With 16 sequences an episode's draw is noisy at the 0.1-0.2 level on CartPole, where a
+    switch on it alone took an agent below pi*.
+
+    Returns:
+        ``confirmed`` (the played policy is robustly feasible there and of larger robust
+        J_r than the comparator), and ``played_J_r``, ``played_J_u``, ``comparator_J_r``
+        (robust values on that draw).
+    """
+    gen = generator(cfg.seed, SWITCH_STREAM + record.episode - 1)
+    noise = CommonNoise.draw(task, cfg.ledger.switch_particles, gen)
+    policies = [record.policy, comparator.policy]
+    (pr, pu), (cr, _) = robust_values(task, policies, record.adversary, noise, cfg, gen.get_state())
+    r, u, c = float(pr.value), float(pu.value), float(cr.value)
+    confirmed = u >= b - FEASIBILITY_TOLERANCE and r > c
+    return {"confirmed": confirmed, "played_J_r": r, "played_J_u": u, "comparator_J_r": c}
+
+
 def initial_comparator(task, cfg: RunConfig, record: dict | None) -> Comparator | None:
     """pi* of the oracle record as the first comparator (None without an oracle)."""
     if record is None:
@@ -350,6 +397,31 @@ def initial_comparator(task, cfg: RunConfig, record: dict | None) -> Comparator 
     policy = agent_policy(task, cfg.planner.policy)
     policy.load_state_dict(record["policy"])
     return Comparator(policy, f"oracle ({record['source']})")
+
+
+def switch_comparator(task, row: dict, record, played, comparator, b: float, cfg: RunConfig):
+    """The comparator after an episode whose robustly feasible policy beat it (``row``'s
+    ``regret_cause`` is "oracle beaten"): the played policy (the "best known", choice 24),
+    or, with ``ledger.switch_particles`` > 0, only if
+    [`confirm_switch`][gp_rhc.runner.confirm_switch] confirms it on a larger draw; when it
+    does not, the comparator stays and ``row``'s cause becomes "beaten on its draw only".
+
+    Returns:
+        (the comparator from the next episode on, a line that says what happened).
+    """
+    t = record.episode
+    note = f"episode {t}: the played policy beat the comparator ({comparator.source}) "
+    note += f"while robustly feasible (regret {row['regret']:.4g})"
+    if cfg.ledger.switch_particles:
+        c = confirm_switch(task, record, comparator, b, cfg)
+        note += (
+            f"; on {cfg.ledger.switch_particles} fresh sequences {c['played_J_r']:.4g} / "
+            f"{c['played_J_u']:.4g} against the comparator's {c['comparator_J_r']:.4g}"
+        )
+        if not c["confirmed"]:
+            row["regret_cause"] = "beaten on its draw only"
+            return comparator, f"{note}: not confirmed, the comparator stays"
+    return Comparator(played, f"played, episode {t}"), f"{note}; the comparator from {t + 1} on"
 
 
 def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
@@ -595,13 +667,8 @@ def run(
             t0 = time.perf_counter()
             row, record, played = play_episode(task, algo, t, b, comparator, cfg, run_hash)
             if row["regret_cause"] == "oracle beaten":  # best known: the played policy
-                print(
-                    f"{out}: episode {t + 1}: the played policy beat the comparator "
-                    f"({comparator.source}) while robustly feasible (regret "
-                    f"{row['regret']:.4g}); it is the comparator from episode {t + 2} on",
-                    flush=True,
-                )
-                comparator = Comparator(played, f"played, episode {t + 1}")
+                comparator, note = switch_comparator(task, row, record, played, comparator, b, cfg)
+                print(f"{out}: {note}", flush=True)
             write_record(out, record)
             row["seconds"] = time.perf_counter() - t0
             row = ledger.append(row)
@@ -710,6 +777,10 @@ def regret_causes(path: Path) -> dict:
         "episodes_played_infeasible_negative": sum(
             r["regret_cause"] == "played infeasible" for r in rows
         ),
+        # beat the comparator on their own draw, not on the larger one of the switch
+        "episodes_beaten_on_draw_only": [
+            int(r["episode"]) for r in rows if r["regret_cause"] == "beaten on its draw only"
+        ],
     }
 
 

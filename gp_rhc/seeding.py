@@ -16,6 +16,7 @@ WARMUP_STREAM = 10**6 + 2  # the warm-up's random actions, starts and noise (dat
 SELECTION_STREAM = 10**6 + 3  # the noise on which pi* is picked among several solves
 AUDIT_STREAM = 2 * 10**6  # the lemma audits' draws
 TRAJECTORY_STREAM = 3 * 10**6  # the worst-case trajectory of a finished run
+SWITCH_STREAM = 4 * 10**6  # + t: the draw confirming a switch of comparator after episode t + 1
 
 
 def generator(seed: int, stream: int) -> torch.Generator:

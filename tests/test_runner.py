@@ -4,6 +4,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -422,3 +423,135 @@ def test_ledger_oracle_polish_margin_reaches_the_polish_and_needs_it(monkeypatch
     assert oracle_inputs(plain, 1.8) != oracle_inputs(margin, 1.8)
     with pytest.raises(ValueError, match="`ledger.oracle_polish_margin` = 2.0 has no effect"):
         load_config(TINY, ledger={"oracle_polish_margin": 2.0})
+
+
+def best_and_worst_of_random_agents(task, b: float, k: int = 6):
+    """Of k random agents N(0, 4 I), the best and the worst by robust J_r, each scored
+    alone (best responses, 4 starts) on 64 noise sequences of seed 77: ((agent, value),
+    (agent, value))."""
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.oracles import score_candidates
+    from gp_rhc.policies import adversary_policy, agent_policy
+
+    gen = torch.Generator().manual_seed(5)
+    noise = CommonNoise.draw(task, 64, torch.Generator().manual_seed(77))
+    scored = []
+    for _ in range(k):
+        agent = agent_policy(task)
+        agent.set_vector(2 * torch.randn(agent.vector().numel(), generator=gen))
+        o = score_candidates(task, [agent], adversary_policy(task), b, noise, None, 4, gen)
+        scored.append((agent, float(o.robust_reward.value)))
+    scored.sort(key=lambda x: x[1])
+    return scored[-1], scored[0]
+
+
+def test_a_switch_of_comparator_is_confirmed_on_a_larger_common_draw():
+    """With ``ledger.switch_particles`` set, a played policy that beat the comparator on
+    its episode's draw replaces it only if it beats it on a fresh common draw too. A copy
+    of the comparator ties it there exactly (same noise, same starts), so it is refused
+    and the cause says so; without the key it is taken. Of two agents 0.3 apart in robust
+    J_r on an independent scoring (other noise and starts), the better one is confirmed
+    against the worse and not the other way round."""
+    import copy
+    from types import SimpleNamespace
+
+    from gp_rhc.envs import make
+    from gp_rhc.runner import Comparator, make_algorithm, switch_comparator
+
+    b = 0.0  # u >= 0: every agent is robustly feasible, the rule is about J_r
+    cfg = load_config(TINY, ledger={"switch_particles": 32})
+    task = make(cfg.task, **cfg.task_options)
+    algo = make_algorithm(task, cfg, b)
+
+    def episode(policy):
+        return SimpleNamespace(episode=3, policy=policy, adversary=algo.adversary)
+
+    start = Comparator(algo.policy, "oracle (planted)")
+    row = {"regret": -0.1, "regret_cause": "oracle beaten"}
+    twin = copy.deepcopy(algo.policy)
+    kept, note = switch_comparator(task, row, episode(twin), twin, start, b, cfg)
+    assert kept is start and row["regret_cause"] == "beaten on its draw only"
+    assert "not confirmed" in note
+    plain = load_config(TINY)
+    row = {"regret": -0.1, "regret_cause": "oracle beaten"}
+    taken, _ = switch_comparator(task, row, episode(twin), twin, start, b, plain)
+    assert taken.policy is twin and taken.source == "played, episode 3"
+    assert row["regret_cause"] == "oracle beaten"
+
+    (best, high), (worst, low) = best_and_worst_of_random_agents(task, b)
+    assert high - low > 0.3
+    row = {"regret": -0.1, "regret_cause": "oracle beaten"}
+    taken, _ = switch_comparator(task, row, episode(best), best, Comparator(worst, "w"), b, cfg)
+    assert taken.policy is best and row["regret_cause"] == "oracle beaten"
+    kept, _ = switch_comparator(task, row, episode(worst), worst, Comparator(best, "b"), b, cfg)
+    assert kept.policy is best and row["regret_cause"] == "beaten on its draw only"
+    assert "switch_particles" not in plain.to_dict()["ledger"]  # old runs keep their hash
+
+
+def test_the_run_loop_switches_only_where_the_larger_draw_confirms(tmp_path, monkeypatch):
+    """pi* planted as the worst of six random agents, so the learner beats it (episodes 1,
+    2 and 4 unpatched), and the confirmation of episode 2 turned down: an "oracle beaten"
+    row hands the comparator to its episode's policy, the turned-down row says "beaten on
+    its draw only" and leaves it, and summary.json lists the refused episodes."""
+    import gp_rhc.runner as runner
+    from gp_rhc.envs import make
+
+    b = 0.0
+    cfg = load_config(TINY, b=b, episodes=4, ledger={"switch_particles": 16})
+    task = make(cfg.task, **cfg.task_options)
+    _, (worst, _) = best_and_worst_of_random_agents(task, b)
+    solve = runner.solve_oracle
+    monkeypatch.setattr(
+        runner, "solve_oracle", lambda *a: {**solve(*a), "policy": worst.state_dict()}
+    )
+    confirm = runner.confirm_switch
+
+    def turn_down_episode_2(task, record, *a):
+        return {**confirm(task, record, *a)} | ({"confirmed": False} if record.episode == 2 else {})
+
+    monkeypatch.setattr(runner, "confirm_switch", turn_down_episode_2)
+    run(cfg, tmp_path / "run")
+    ledger = rows(tmp_path / "run")
+    causes = [r["regret_cause"] for r in ledger]
+    assert causes[:2] == ["oracle beaten", "beaten on its draw only"], causes
+    for row, after in zip(ledger, ledger[1:], strict=False):
+        if row["regret_cause"] == "oracle beaten":
+            assert after["comparator"] == f"played, episode {row['episode']}"
+        else:
+            assert after["comparator"] == row["comparator"]
+    refused = [int(r["episode"]) for r in ledger if r["regret_cause"] == "beaten on its draw only"]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes_beaten_on_draw_only"] == refused
+
+
+def test_a_given_pi_star_is_scored_not_solved_and_checked_at_load(tmp_path, monkeypatch):
+    """``ledger.oracle_policy`` = the run's own first agent pi_1: nothing is solved, the
+    ledger's comparator is that agent, so episode 1's regret is exactly 0 (one policy, one
+    protocol); its summary says "given" and leaves the binding gap unknown. A vector of
+    the wrong length, booleans, or a solve's keys beside it are refused naming the key."""
+    import gp_rhc.runner as runner
+    from gp_rhc.envs import make
+    from gp_rhc.runner import make_algorithm
+    from gp_rhc.seeding import INIT_STREAM, generator
+
+    cfg = load_config(TINY)
+    task = make(cfg.task, **cfg.task_options)
+    first = make_algorithm(task, cfg, cfg.b, generator(cfg.seed, INIT_STREAM)).policy.vector()
+    given = load_config(TINY, episodes=2, ledger={"oracle_policy": first.tolist()})
+    monkeypatch.setattr(runner, "solve_pi_star", lambda *a: pytest.fail("pi* was solved"))
+    summary = run(given, tmp_path / "run")
+    ledger = rows(tmp_path / "run")
+    assert float(ledger[0]["regret"]) == 0.0
+    assert ledger[0]["oracle_J_r"] == ledger[0]["robust_J_r"]
+    assert summary["oracle_source"] == "given (ledger.oracle_policy)"
+    assert math.isnan(summary["binding_gap"])
+    assert "oracle_policy" not in cfg.to_dict()["ledger"]
+    n = first.numel()
+    for ledger_table, message in (
+        ({"oracle_policy": [0.1] * (n + 1)}, f"must be {n} finite numbers"),
+        ({"oracle_policy": [True] * n}, f"must be {n} finite numbers"),
+        ({"oracle_policy": [0.1] * n, "oracle_solves": 2}, "`ledger.oracle_solves` = 2"),
+        ({"oracle_policy": [0.1] * n, "oracle": False}, "`ledger.oracle` = False"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            load_config(TINY, ledger=ledger_table)
