@@ -365,6 +365,7 @@ def test_one_step_errors_are_against_the_noiseless_f():
         ("fitted_kernel_sweep", "fitted_kernel", "pilot_kernel"),
         ("fitted_calibrated_sweep", "fitted_calibrated", "pilot_kernel"),
         ("angle_kernel_sweep", "angle_kernel", "pilot_angle_kernel"),
+        ("dominant_oracle_sweep", "dominant_oracle", "pilot_angle_kernel"),
     ],
 )
 def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant, kernel):
@@ -379,6 +380,24 @@ def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant,
     assert model == {
         key: value for key, value in pilot.items() if key != "kernel" or value != "rbf"
     }
+
+
+def test_the_dominant_oracle_sweep_differs_from_the_angle_kernel_sweep_in_the_ledger_only():
+    """Its learners read what angle_kernel_sweep.toml's read (every cell's config but the
+    ledger and the label is equal), so they play the same agents; its pi* is given."""
+    from gp_rhc.sweep import load_sweep
+
+    def configs(name):
+        return [cell.config() for cell in load_sweep(f"experiments/cartpole/{name}.toml")[0]]
+
+    old, new = configs("angle_kernel_sweep"), configs("dominant_oracle_sweep")
+    assert len(old) == len(new) == 15
+    for cfg_a, cfg_b in zip(old, new, strict=True):
+        assert cfg_b.ledger.oracle_policy is not None
+        a, b = cfg_a.to_dict(), cfg_b.to_dict()
+        assert a.pop("ledger") != b.pop("ledger")
+        assert a.pop("label") != b.pop("label")
+        assert a == b
 
 
 def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp_path):
@@ -415,3 +434,49 @@ def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp
         held_out_ratios(out, kernel, start=15)
     rows = torch.tensor([[0.5, 2.0], [1.0, 1.0], [3.0, 0.1], [0.2, 0.2]])  # maxima 2, 1, 3, 0.2
     assert [calibrated_beta(rows, t) for t in (0.25, 0.5, 0.75, 1.0)] == [0.2, 1.0, 2.0, 3.0]
+
+
+def test_dominance_polish_prints_a_pi_star_that_a_run_takes_as_given(tmp_path, capsys):
+    """A finished tiny run (b = 0.5) whose pi* is planted as a poor agent (all gains 3):
+    ``--polish`` starts from the best of the check's agents, and the ``[ledger]`` table it
+    prints loads as a config whose run takes exactly that vector as pi*, without solving.
+    On a fresh draw (other noise and starts) that pi* beats the planted one."""
+    from experiments.dominance import main
+    from gp_rhc.config import load_config, tomllib
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.oracles import score_candidates
+    from gp_rhc.policies import adversary_policy, agent_policy
+    from gp_rhc.runner import run
+
+    out = tmp_path / "sweep" / "run"
+    cfg = load_config("tests/fixtures/tiny.toml", b=0.5)
+    run(cfg, out)
+    task = make(cfg.task, **cfg.task_options)
+    poor = agent_policy(task)
+    poor.set_vector(torch.full_like(poor.vector(), 3.0))
+    record = torch.load(out / "oracle.pt", weights_only=False)
+    torch.save({**record, "policy": poor.state_dict()}, out / "oracle.pt")
+    flags = "--polish 2 --particles 8 --br-iters 10 --br-restarts 2 --candidates 4 --top 3"
+    main([str(tmp_path / "sweep"), *flags.split()])
+    printed = capsys.readouterr().out
+    assert "pi* polished from 'best of the dominance check: run episode" in printed
+    table = printed[printed.index("[ledger]") :].split("\n\n")[0]
+    vector = tomllib.loads(table)["ledger"]["oracle_policy"]
+    given = load_config(
+        "tests/fixtures/tiny.toml", b=0.5, episodes=1, ledger={"oracle_policy": vector}
+    )
+    run(given, tmp_path / "given")
+    star = agent_policy(task)
+    star.load_state_dict(torch.load(tmp_path / "given" / "oracle.pt", weights_only=False)["policy"])
+    assert star.vector().tolist() == vector
+    noise = CommonNoise.draw(task, 32, torch.Generator().manual_seed(123))
+    value = [
+        float(
+            score_candidates(
+                task, [p], adversary_policy(task), 0.5, noise, None, 4, torch.Generator()
+            ).robust_reward.value
+        )
+        for p in (poor, star)
+    ]
+    assert value[1] > value[0] + 0.1, value

@@ -118,3 +118,26 @@ def test_model_angles_and_the_embedded_lengthscale_are_checked_at_load():
         cartpole_angles(kernel="rbf")
     with pytest.raises(ValueError, match="model.kernel.*declares no angles"):
         load_config("experiments/cartpole/run.toml", model={"kernel": "rbf_angles"}, episodes=1)
+
+
+def test_the_sparse_gp_with_every_point_inducing_is_the_exact_angle_gp():
+    """``model.kind = "sparse"`` with ``rbf_angles``: with an inducing point at every
+    datum the VFE posterior is the exact one (Titsias 2009), so the sparse model built by
+    the config must predict what the exact model does (40 data, 64 inducing points by
+    default), periodic in theta included."""
+    task = make("cartpole", horizon=50)
+    cfg = cartpole_angles(lengthscale=1.5, noise=1e-3)
+    sparse_cfg = cartpole_angles(kind="sparse", lengthscale=1.5, noise=1e-3)  # 64 inducing
+    exact, sparse = build_model(task, cfg.model, 0), build_model(task, sparse_cfg.model, 0)
+    g = torch.Generator().manual_seed(3)
+    Z = torch.randn(40, task.input_dim, generator=g, dtype=torch.float64)
+    Y = torch.sin(Z[:, :4]) * 0.1
+    exact.set_data(Z, Y)
+    sparse.set_data(Z, Y)
+    z = torch.randn(25, task.input_dim, generator=g, dtype=torch.float64)
+    turn = torch.zeros(task.input_dim, dtype=torch.float64)
+    turn[2] = 2 * torch.pi
+    for a, b in zip(exact.predict(z), sparse.predict(z), strict=True):
+        assert torch.allclose(a, b, atol=1e-5), (a - b).abs().max()
+    for a, b in zip(sparse.predict(z), sparse.predict(z + turn), strict=True):
+        assert torch.allclose(a, b, atol=1e-8)
