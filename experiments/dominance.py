@@ -38,6 +38,7 @@ import torch
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
+from gp_rhc.integrity import config_hash, load_artifact
 from gp_rhc.oracles import FEASIBILITY_TOLERANCE, Oracle, polish_pi_star, score_candidates
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
@@ -81,9 +82,9 @@ def collect(
             setting, task, b = here, make(cfg.task, **cfg.task_options), cfg.b
         elif here != setting:
             raise ValueError(f"{run}: task or b differs from {data[0].folder}; check one setting")
-        records = [torch.load(run / "oracle.pt", weights_only=False)]
+        records = [load_artifact(run / "oracle.pt", "the oracle", config_hash(cfg.to_dict()))]
         if run == data[0].folder:
-            records += [torch.load(path, weights_only=False) for path in extra]
+            records += [load_artifact(path, "another pi*") for path in extra]
         for record in records:
             key = record.get("oracle_key", record["config_hash"])  # a pooled file: its key
             if (key, record["source"]) not in oracles:  # a polished pi* shares its key
