@@ -87,7 +87,7 @@ def oracle_cells(summaries: list[dict], group) -> str:
         f"| {_ci([s.get('oracle_robust_utility', math.nan) for s in summaries])} / {b:.3g} "
         f"| {n_feasible}/{len(summaries)}{flag}; misses b in "
         f"{100 * np.mean([oracle_infeasible_share(r) for r in group]):.0f}% of episodes "
-        f"| {_ci([100 * g for g in gap])}% "
+        f"| {_ci([100 * g for g in gap])}{'%' if any(math.isfinite(g) for g in gap) else ''} "
         f"| {beaten} "
     )
 
@@ -104,6 +104,8 @@ def oracle_provenance(summaries: list[dict]) -> str:
             f"best of {k} solves (seeds {seed}-{seed + k - 1})"
             if k > 1
             else f"one solve (seed {seed})"
+            if k == 1
+            else f"not solved, scored on the oracle stream of seed {seed}"  # ledger.oracle_policy
         )
         what = f"{solved}: {s['oracle_source']}"
         found[what] = found.get(what, 0) + 1

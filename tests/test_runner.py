@@ -545,6 +545,9 @@ def test_a_given_pi_star_is_scored_not_solved_and_checked_at_load(tmp_path, monk
     assert ledger[0]["oracle_J_r"] == ledger[0]["robust_J_r"]
     assert summary["oracle_source"] == "given (ledger.oracle_policy)"
     assert math.isnan(summary["binding_gap"])
+    table = summarize_module().summarize(tmp_path)
+    assert "pi*: not solved, scored on the oracle stream of seed 0: given" in table
+    assert "| unknown | 0 |" in table  # the binding gap, then no episode of pi* beaten
     assert "oracle_policy" not in cfg.to_dict()["ledger"]
     n = first.numel()
     for ledger_table, message in (
