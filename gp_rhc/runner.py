@@ -175,6 +175,25 @@ def solve_oracle(task, cfg: RunConfig, b: float) -> dict:
     }
 
 
+def score_by_ledger(task, cfg: RunConfig, b: float, members: list, source: str, noise, gen):
+    """The best of ``members`` by the oracle's rule
+    ([`score_candidates`][gp_rhc.oracles.score_candidates]), scored on ``noise`` by the
+    ledger's own protocol (its best-response steps, starts and grid), as pi_t is; each
+    member's ``source`` is ``source``."""
+    return score_candidates(
+        task,
+        members,
+        adversary_policy(task),
+        b,
+        noise,
+        [source] * len(members),
+        cfg.ledger.br_restarts,
+        gen,
+        grid_points=cfg.ledger.grid_points,
+        iters=cfg.ledger.br_iters,
+    )
+
+
 def given_oracle(task, cfg: RunConfig, b: float) -> dict:
     """pi* given by ``ledger.oracle_policy`` (theory/README.md choice 69), scored as a
     solve's answer is (best responses of the ledger's protocol on ``eval_particles``
@@ -185,18 +204,7 @@ def given_oracle(task, cfg: RunConfig, b: float) -> dict:
     noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
     policy = agent_policy(task, cfg.planner.policy)
     policy.set_vector(torch.tensor(cfg.ledger.oracle_policy, dtype=policy.vector().dtype))
-    o = score_candidates(
-        task,
-        [policy],
-        adversary_policy(task),
-        b,
-        noise,
-        ["given (ledger.oracle_policy)"],
-        cfg.ledger.br_restarts,
-        gen,
-        grid_points=cfg.ledger.grid_points,
-        iters=cfg.ledger.br_iters,
-    )
+    o = score_by_ledger(task, cfg, b, [policy], "given (ledger.oracle_policy)", noise, gen)
     o.unconstrained_reward = math.nan
     return {**o.record(), "seed": oracle_seed(cfg), "solves": 0, "solve_values": []}
 
@@ -222,18 +230,7 @@ def solve_pi_star(task, cfg: RunConfig, b: float, seed: int) -> Oracle:
         members = [copy.deepcopy(policy) for _ in range(len(finite))]
         for member, theta in zip(members, finite, strict=True):
             member.set_vector(theta)
-        return score_candidates(
-            task,
-            members,
-            adversary_policy(task),
-            b,
-            noise,
-            ["planner's class"] * len(members),
-            cfg.ledger.br_restarts,
-            gen,
-            grid_points=cfg.ledger.grid_points,
-            iters=cfg.ledger.br_iters,  # the ledger's own protocol, as for pi_t
-        )
+        return score_by_ledger(task, cfg, b, members, "planner's class", noise, gen)
     o = oracle_pi_star(
         task,
         policy,
@@ -399,7 +396,7 @@ def initial_comparator(task, cfg: RunConfig, record: dict | None) -> Comparator 
     return Comparator(policy, f"oracle ({record['source']})")
 
 
-def switch_comparator(task, row: dict, record, played, comparator, b: float, cfg: RunConfig):
+def switch_comparator(task, row: dict, record, comparator, b: float, cfg: RunConfig):
     """The comparator after an episode whose robustly feasible policy beat it (``row``'s
     ``regret_cause`` is "oracle beaten"): the played policy (the "best known", choice 24),
     or, with ``ledger.switch_particles`` > 0, only if
@@ -421,7 +418,8 @@ def switch_comparator(task, row: dict, record, played, comparator, b: float, cfg
         if not c["confirmed"]:
             row["regret_cause"] = "beaten on its draw only"
             return comparator, f"{note}: not confirmed, the comparator stays"
-    return Comparator(played, f"played, episode {t}"), f"{note}; the comparator from {t + 1} on"
+    played = Comparator(record.policy, f"played, episode {t}")
+    return played, f"{note}; the comparator from {t + 1} on"
 
 
 def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
@@ -475,8 +473,8 @@ def play_episode(task, algo, t: int, b: float, comparator, cfg: RunConfig, run_h
     comes from the episode's generator ``generator(cfg.seed, t)``.
 
     Returns:
-        (the ledger row without ``seconds``, the episode's record, a copy of the played
-        policy).
+        (the ledger row without ``seconds``, the episode's record, which holds a copy of
+        the played pair).
     """
     gen = generator(cfg.seed, t)
     with torch.no_grad():
@@ -487,7 +485,7 @@ def play_episode(task, algo, t: int, b: float, comparator, cfg: RunConfig, run_h
     row["info_gain"] = float(algo.model.information_gain.sum())
     row.update(algo.plan(gen).diagnostics)
     record.next_beta = algo.beta
-    return row, record, record.policy
+    return row, record
 
 
 def progress_line(row: dict, episodes: int, width: int = 20) -> str:
@@ -665,9 +663,9 @@ def run(
         comparator = start.comparator or initial_comparator(task, cfg, oracle)
         for t in range(start.episode, cfg.episodes):
             t0 = time.perf_counter()
-            row, record, played = play_episode(task, algo, t, b, comparator, cfg, run_hash)
+            row, record = play_episode(task, algo, t, b, comparator, cfg, run_hash)
             if row["regret_cause"] == "oracle beaten":  # best known: the played policy
-                comparator, note = switch_comparator(task, row, record, played, comparator, b, cfg)
+                comparator, note = switch_comparator(task, row, record, comparator, b, cfg)
                 print(f"{out}: {note}", flush=True)
             write_record(out, record)
             row["seconds"] = time.perf_counter() - t0

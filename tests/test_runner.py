@@ -469,21 +469,21 @@ def test_a_switch_of_comparator_is_confirmed_on_a_larger_common_draw():
     start = Comparator(algo.policy, "oracle (planted)")
     row = {"regret": -0.1, "regret_cause": "oracle beaten"}
     twin = copy.deepcopy(algo.policy)
-    kept, note = switch_comparator(task, row, episode(twin), twin, start, b, cfg)
+    kept, note = switch_comparator(task, row, episode(twin), start, b, cfg)
     assert kept is start and row["regret_cause"] == "beaten on its draw only"
     assert "not confirmed" in note
     plain = load_config(TINY)
     row = {"regret": -0.1, "regret_cause": "oracle beaten"}
-    taken, _ = switch_comparator(task, row, episode(twin), twin, start, b, plain)
+    taken, _ = switch_comparator(task, row, episode(twin), start, b, plain)
     assert taken.policy is twin and taken.source == "played, episode 3"
     assert row["regret_cause"] == "oracle beaten"
 
     (best, high), (worst, low) = best_and_worst_of_random_agents(task, b)
     assert high - low > 0.3
     row = {"regret": -0.1, "regret_cause": "oracle beaten"}
-    taken, _ = switch_comparator(task, row, episode(best), best, Comparator(worst, "w"), b, cfg)
+    taken, _ = switch_comparator(task, row, episode(best), Comparator(worst, "w"), b, cfg)
     assert taken.policy is best and row["regret_cause"] == "oracle beaten"
-    kept, _ = switch_comparator(task, row, episode(worst), worst, Comparator(best, "b"), b, cfg)
+    kept, _ = switch_comparator(task, row, episode(worst), Comparator(best, "b"), b, cfg)
     assert kept.policy is best and row["regret_cause"] == "beaten on its draw only"
     assert "switch_particles" not in plain.to_dict()["ledger"]  # old runs keep their hash
 
