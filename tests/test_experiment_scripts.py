@@ -480,3 +480,31 @@ def test_dominance_polish_prints_a_pi_star_that_a_run_takes_as_given(tmp_path, c
         for p in (poor, star)
     ]
     assert value[1] > value[0] + 0.1, value
+
+
+def test_the_paper_code_scripts_refuse_a_checkpoint_of_another_config(tmp_path):
+    """over_starts.py and replan.py read a run's checkpoint through ``load_ended_run``: a
+    finished tiny run's checkpoint is read, and once the folder's config.json says another
+    seed (a folder mixed from two runs) both refuse it, naming the checkpoint."""
+    import json
+    import subprocess
+    import sys
+
+    from experiments.pendulum_paper_code.over_starts import final_algorithm
+    from gp_rhc.config import load_config
+    from gp_rhc.integrity import IntegrityError
+    from gp_rhc.runner import run
+
+    out = tmp_path / "run"
+    assert final_algorithm(out) is None  # no checkpoint yet
+    run(load_config("tests/fixtures/tiny.toml"), out)
+    assert final_algorithm(out).task is not None
+    saved = json.loads((out / "config.json").read_text())
+    saved["seed"] += 1
+    (out / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(IntegrityError, match="checkpoint"):
+        final_algorithm(out)
+    script = "experiments/pendulum_paper_code/replan.py"
+    done = subprocess.run([sys.executable, script, str(out)], capture_output=True, text=True)
+    assert done.returncode != 0 and "IntegrityError" in done.stderr
+    assert "checkpoint" in done.stderr

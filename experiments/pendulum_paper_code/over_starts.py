@@ -35,6 +35,7 @@ from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.integrity import config_hash
 from gp_rhc.records import read_records
+from gp_rhc.runner import load_ended_run
 
 TARGET_REWARD, TARGET_COST = -100.0, 60.0
 
@@ -47,9 +48,9 @@ def at_target(task, traj) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
 
 def final_algorithm(folder: Path):
     """The algorithm in the run's ``checkpoint.pt`` (its model, the pair planned after the
-    last episode), or None without one."""
-    path = folder / "checkpoint.pt"
-    return torch.load(path, weights_only=False)["algorithm"] if path.exists() else None
+    last episode), checked against the run's ``config.json`` (``load_ended_run``), or
+    None without one."""
+    return load_ended_run(folder)[0] if (folder / "checkpoint.pt").exists() else None
 
 
 def model_against_truth(algo, starts: int, seed: int = 11) -> dict:

@@ -22,6 +22,8 @@ from pathlib import Path
 import torch
 from over_starts import at_target  # the script beside this one
 
+from gp_rhc.runner import load_ended_run
+
 
 def option(text: str) -> tuple[str, object]:
     """``KEY=VALUE`` with VALUE in JSON, as (KEY, value)."""
@@ -52,7 +54,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=123, help="the plan's generator seed")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    algo = torch.load(args.folder / "checkpoint.pt", weights_only=False)["algorithm"]
+    algo = load_ended_run(args.folder)[0]  # checked against the folder's config.json
     planner, options = algo.planner, dict(args.options)
     for key in ("fresh_noise", "keep_best", "eta_floor"):  # checkpoints from before them
         if not hasattr(planner, key):
