@@ -382,22 +382,41 @@ def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant,
     }
 
 
-def test_the_dominant_oracle_sweep_differs_from_the_angle_kernel_sweep_in_the_ledger_only():
-    """Its learners read what angle_kernel_sweep.toml's read (every cell's config but the
-    ledger and the label is equal), so they play the same agents; its pi* is given."""
+@pytest.mark.parametrize(
+    "task, sweeps, dominant",
+    [
+        ("cartpole", ["angle_kernel_sweep"], "dominant_oracle_sweep"),
+        (
+            "pendulum",
+            ["strong_oracle_sweep", "strong_oracle_primal_dual_sweep"],
+            "dominant_oracle_sweep",
+        ),
+    ],
+)
+def test_each_dominant_oracle_sweep_differs_from_its_sweeps_in_the_ledger_only(
+    task, sweeps, dominant
+):
+    """Its learners read what the sweeps it reruns read (every cell's config but the
+    ledger and the label is equal, cell by cell: same algorithm and seed), so they play
+    the same agents; its pi* is given."""
     from gp_rhc.sweep import load_sweep
 
-    def configs(name):
-        return [cell.config() for cell in load_sweep(f"experiments/cartpole/{name}.toml")[0]]
+    def configs(names):
+        cells = [
+            cell.config()
+            for name in names
+            for cell in load_sweep(f"experiments/{task}/{name}.toml")[0]
+        ]
+        return {(cfg.algorithm, cfg.seed): cfg for cfg in cells}
 
-    old, new = configs("angle_kernel_sweep"), configs("dominant_oracle_sweep")
-    assert len(old) == len(new) == 15
-    for cfg_a, cfg_b in zip(old, new, strict=True):
+    old, new = configs(sweeps), configs([dominant])
+    assert len(old) == len(new) == 15 and old.keys() == new.keys()
+    for key, cfg_b in new.items():
         assert cfg_b.ledger.oracle_policy is not None
-        a, b = cfg_a.to_dict(), cfg_b.to_dict()
+        a, b = old[key].to_dict(), cfg_b.to_dict()
         assert a.pop("ledger") != b.pop("ledger")
         assert a.pop("label") != b.pop("label")
-        assert a == b
+        assert a == b, key
 
 
 def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp_path):
