@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,7 +38,7 @@ import torch
 
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
-from gp_rhc.hallucination import CommonNoise
+from gp_rhc.hallucination import CommonNoise, rollout_sums, true_step
 from gp_rhc.integrity import config_hash, load_artifact
 from gp_rhc.oracles import FEASIBILITY_TOLERANCE, Oracle, polish_pi_star, score_candidates
 from gp_rhc.plotting import load_runs
@@ -56,6 +57,7 @@ class Scored:
     robust_utility: float  # min_pibar J_u on the check's draw
     feasible: bool  # robust_utility >= b on the check's draw
     is_oracle: bool
+    samples: torch.Tensor | None = None  # [n] J_r per sequence against its best response
 
 
 def collect(
@@ -105,13 +107,15 @@ def collect(
 
 
 def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: int, seed: int):
-    """Every agent's robust J_r and J_u on one draw of noise and best-response starts."""
+    """Every agent's robust J_r and J_u on one draw of noise and best-response starts, and
+    its J_r per noise sequence against its reward best response (``Scored.samples``, for
+    the margin's paired standard error)."""
     pop = Population.of([policy for _, _, policy, _ in agents])
     noise = CommonNoise.draw(task, particles, torch.Generator().manual_seed(seed))
-    values = []
+    values, samples = [], None
     for objective in ("J_r", "J_u"):
         gen = torch.Generator().manual_seed(seed + 1)  # the same starts for both objectives
-        est, _ = best_responses(
+        est, adversaries = best_responses(
             task,
             pop,
             adversary_policy(task),
@@ -122,9 +126,14 @@ def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: 
             generator=gen,
         )
         values.append([float(e.value) for e in est])
+        if samples is None:  # J_r: each agent against its own best response, same draw
+            batch = noise.stacked(pop.K)
+            with torch.no_grad():
+                step = true_step(task, batch)
+                samples = rollout_sums(task, pop, Population.of(adversaries), step, batch)[0]
     return [
-        Scored(name, recorded, r, u, u >= b - FEASIBILITY_TOLERANCE, is_oracle)
-        for (name, recorded, _, is_oracle), r, u in zip(agents, *values, strict=True)
+        Scored(name, recorded, r, u, u >= b - FEASIBILITY_TOLERANCE, is_oracle, row)
+        for (name, recorded, _, is_oracle), r, u, row in zip(agents, *values, samples, strict=True)
     ]
 
 
@@ -171,6 +180,22 @@ def verdict(scored: list[Scored]) -> tuple[bool, float]:
     return margin >= 0, margin
 
 
+def margin_se(scored: list[Scored]) -> float:
+    """The paired standard error of ``verdict``'s margin: of the mean over the draw's
+    sequences of (best pi*'s J_r - the best feasible rival's J_r), each against its own
+    best response. Common noise makes it far smaller than either value's own error; NaN
+    when no played agent is feasible or the samples are missing."""
+    star = max((s for s in scored if s.is_oracle), key=lambda s: s.robust_reward)
+    rivals = [s for s in scored if not s.is_oracle and s.feasible]
+    if not rivals or star.samples is None:
+        return float("nan")
+    rival = max(rivals, key=lambda s: s.robust_reward)
+    if rival.samples is None:
+        return float("nan")
+    diff = star.samples - rival.samples
+    return float(diff.std() / math.sqrt(diff.numel()))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
@@ -205,9 +230,12 @@ def main(argv: list[str] | None = None) -> None:
             f"{s.robust_utility:.4f} | {'yes' if s.feasible else 'no'} |"
         )
     dominates, margin = verdict(scored)
+    se = margin_se(scored)
+    tie = "; within 2 of them: a tie at this draw's resolution" if abs(margin) < 2 * se else ""
     print(
-        f"\npi* dominates: {'yes' if dominates else 'no'} (margin {margin:.4g}; b = {b}; "
-        f"{args.particles} noise sequences, best responses {args.br_iters} x {args.br_restarts})"
+        f"\npi* dominates: {'yes' if dominates else 'no'} (margin {margin:.4g}, paired "
+        f"standard error {se:.2g}{tie}; b = {b}; {args.particles} noise sequences, best "
+        f"responses {args.br_iters} x {args.br_restarts})"
     )
 
 

@@ -196,6 +196,25 @@ def test_dominance_verdicts_where_solved_by_hand():
     assert verdict([star, better_infeasible]) == (True, float("inf"))
 
 
+def test_the_dominance_margin_has_a_paired_standard_error_solved_by_hand():
+    """pi* minus the best feasible rival, per sequence: [1, 2, 3, 4] - [0, 1, 1, 1] =
+    [1, 1, 2, 3], sample std sqrt(11/12), so se = sqrt(11/12) / 2 = 0.4787; the
+    infeasible agent's and the weaker feasible agent's samples do not enter."""
+    from experiments.dominance import Scored, margin_se
+
+    def agent(name, reward, feasible, is_oracle, samples):
+        return Scored(name, reward, reward, 0.0, feasible, is_oracle, torch.tensor(samples))
+
+    scored = [
+        agent("pi*", 2.5, True, True, [1.0, 2.0, 3.0, 4.0]),
+        agent("a", 0.75, True, False, [0.0, 1.0, 1.0, 1.0]),
+        agent("b", 0.5, True, False, [9.0, -9.0, 9.0, -9.0]),
+        agent("c", 5.0, False, False, [5.0, 5.0, 5.0, 5.0]),
+    ]
+    assert margin_se(scored) == pytest.approx(math.sqrt(11 / 12) / 2)
+    assert math.isnan(margin_se(scored[:1] + scored[3:]))  # no feasible rival
+
+
 def test_dominance_scores_every_agent_on_one_draw(tmp_path):
     """A finished tiny run (b = 0.5) whose pi* is planted as a copy of its best feasible
     played agent: both are scored on the same noise and starts, so their values agree
@@ -217,6 +236,11 @@ def test_dominance_scores_every_agent_on_one_draw(tmp_path):
     assert scored[0].robust_reward == scored[1].robust_reward
     assert scored[0].robust_utility == scored[1].robust_utility
     assert verdict(scored)[1] == (0.0 if scored[1].feasible else float("inf"))
+    # each agent's samples are its J_r against its own best response on the same draw
+    for s in scored:
+        assert s.samples.shape == (4,)
+        assert float(s.samples.mean()) == pytest.approx(s.robust_reward, abs=1e-9)
+    assert torch.equal(scored[0].samples, scored[1].samples)
 
 
 def log_marginal_likelihood(Z, Y, kernel: dict) -> float:
