@@ -126,7 +126,7 @@ def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: 
             generator=gen,
         )
         values.append([float(e.value) for e in est])
-        if samples is None:  # J_r: each agent against its own best response, same draw
+        if objective == "J_r":  # each agent against its own reward best response, same draw
             batch = noise.stacked(pop.K)
             with torch.no_grad():
                 step = true_step(task, batch)
@@ -171,12 +171,19 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
     )
 
 
+def contenders(scored: list[Scored]) -> tuple[Scored, Scored | None]:
+    """The best pi* and the best played agent feasible on this draw (None when none is),
+    each by robust J_r: the two that ``verdict`` and ``margin_se`` compare."""
+    star = max((s for s in scored if s.is_oracle), key=lambda s: s.robust_reward)
+    rivals = [s for s in scored if not s.is_oracle and s.feasible]
+    return star, max(rivals, key=lambda s: s.robust_reward, default=None)
+
+
 def verdict(scored: list[Scored]) -> tuple[bool, float]:
     """(pi* dominates, margin): the margin is the best pi*'s robust J_r minus the largest
     robust J_r of a played agent feasible on this draw (inf when none is)."""
-    star = max(s.robust_reward for s in scored if s.is_oracle)
-    rivals = [s.robust_reward for s in scored if not s.is_oracle and s.feasible]
-    margin = star - max(rivals, default=-float("inf"))
+    star, rival = contenders(scored)
+    margin = star.robust_reward - (rival.robust_reward if rival else -float("inf"))
     return margin >= 0, margin
 
 
@@ -185,12 +192,8 @@ def margin_se(scored: list[Scored]) -> float:
     sequences of (best pi*'s J_r - the best feasible rival's J_r), each against its own
     best response. Common noise makes it far smaller than either value's own error; NaN
     when no played agent is feasible or the samples are missing."""
-    star = max((s for s in scored if s.is_oracle), key=lambda s: s.robust_reward)
-    rivals = [s for s in scored if not s.is_oracle and s.feasible]
-    if not rivals or star.samples is None:
-        return float("nan")
-    rival = max(rivals, key=lambda s: s.robust_reward)
-    if rival.samples is None:
+    star, rival = contenders(scored)
+    if rival is None or star.samples is None or rival.samples is None:
         return float("nan")
     diff = star.samples - rival.samples
     return float(diff.std() / math.sqrt(diff.numel()))
