@@ -411,7 +411,11 @@ def test_the_fitted_kernel_sweeps_use_the_committed_pilot_kernel(sweep, variant,
     [
         ("cartpole", ["angle_kernel_sweep"], "dominant_oracle_sweep"),
         ("pendulum", ["strong_oracle_primal_dual_sweep"], "dominant_oracle_sweep"),
-        ("pendulum", ["strong_oracle_primal_dual_sweep"], "best_agent_oracle_sweep"),
+        (
+            "pendulum",
+            ["strong_oracle_sweep", "strong_oracle_primal_dual_sweep"],
+            "best_agent_oracle_sweep",
+        ),
     ],
 )
 def test_each_dominant_oracle_sweep_differs_from_its_sweeps_in_the_ledger_only(
