@@ -14,10 +14,11 @@ Where pi* does not dominate, ``--polish ROUNDS`` solves it again **from the agen
 check** (theory/README.md choice 69): the best of them by the oracle's rule (feasible and
 largest robust J_r, on a fresh draw) starts ROUNDS rounds of
 [`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on that draw, keeping robust J_u
-``--margin`` standard errors above b. The answer is printed as the config line
-``oracle_policy = [...]`` of the ``[ledger]`` table (a run with it takes that pi* instead of
-solving one), and every agent and it are scored once more on a third draw, the verdict
-printed on that one.
+``--margin`` standard errors above b. The polish can fit its own draw, so its answer and
+its start are compared on another fresh draw and the better is kept. That one is printed
+as the config line ``oracle_policy = [...]`` of the ``[ledger]`` table (a run with it
+takes that pi* instead of solving one), and every agent and it are scored once more on a
+draw of its own, the verdict printed on that one.
 
 Run: ``python experiments/dominance.py RESULTS_FOLDER [--top 12] [--particles 64]
 [--br-iters 200] [--br-restarts 8] [--seed 0] [--oracle OTHER_PI_STAR.pt ...]
@@ -142,8 +143,9 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
     the oracle's rule on a fresh draw of ``args.particles`` sequences (seed
     ``args.seed + 2``), refined by ``rounds`` rounds of
     [`polish_pi_star`][gp_rhc.oracles.polish_pi_star] on the same draw, robust J_u kept
-    ``args.margin`` standard errors above b. Its ``source`` names the agent it started
-    from."""
+    ``args.margin`` standard errors above b; then the polish's answer or its start,
+    whichever ``held_out_choice`` prefers on a draw of its own. Its ``source`` names the
+    agent it started from, with ", polished" when the answer was kept."""
     gen = torch.Generator().manual_seed(args.seed + 2)
     noise = CommonNoise.draw(task, args.particles, gen)
     kw = dict(generator=gen, margin=args.margin)
@@ -158,7 +160,7 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
         iters=args.br_iters,
         **kw,
     )
-    return polish_pi_star(
+    answer = polish_pi_star(
         task,
         start,
         adversary_policy(task),
@@ -168,6 +170,28 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
         br_iters=args.br_iters,
         br_restarts=args.br_restarts,
         **kw,
+    )
+    return held_out_choice(task, b, [answer, start], args)
+
+
+def held_out_choice(task, b: float, solves: list[Oracle], args) -> Oracle:
+    """The best of ``solves`` by the oracle's rule on a draw that none of them was chosen
+    on (seed ``args.seed + 6``; the check uses seeds ``args.seed`` and ``+ 1``, the polish
+    ``+ 2``, the verdict ``+ 4`` and ``+ 5``): the polish climbs its own draw, and its
+    answer can be below its start on every other one (theory/README.md choice 69). The
+    first of ``solves`` wins a tie."""
+    gen = torch.Generator().manual_seed(args.seed + 6)
+    return score_candidates(
+        task,
+        [o.policy for o in solves],
+        adversary_policy(task),
+        b,
+        CommonNoise.draw(task, args.particles, gen),
+        [o.source for o in solves],
+        args.br_restarts,
+        generator=gen,
+        iters=args.br_iters,
+        margin=args.margin,
     )
 
 
@@ -220,7 +244,11 @@ def main(argv: list[str] | None = None) -> None:
     if args.polish:
         o = polish(task, b, agents, args.polish, args)
         R, U = float(o.robust_reward.value), float(o.robust_utility.value)
-        print(f"pi* polished from {o.source!r}: robust J_r {R:.4f}, J_u {U:.4f} on its draw")
+        print(
+            f"pi* polished from {o.source!r}: robust J_r {R:.4f}, J_u {U:.4f} on a held-out "
+            "draw, where the polish's answer was compared with its start (the start is kept "
+            'where the source does not end in ", polished")'
+        )
         print(f"[ledger]\noracle_policy = {[float(v) for v in o.policy.vector()]}\n")
         agents.append(("pi* (the polish)", R, o.policy, True))
         seed = args.seed + 4  # the verdict on a draw neither the check nor the polish used

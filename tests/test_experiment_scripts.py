@@ -526,6 +526,42 @@ def test_dominance_polish_prints_a_pi_star_that_a_run_takes_as_given(tmp_path, c
     assert value[1] > value[0] + 0.1, value
 
 
+def test_dominance_polish_keeps_its_start_where_the_answer_loses_on_a_held_out_draw(
+    tmp_path, capsys, monkeypatch
+):
+    """A polish whose answer is a poor agent (all gains 3, planted in place of
+    polish_pi_star's) loses to its start on the held-out draw: the printed pi* is the start
+    (the best of the check's agents, here the run's own pi*; no ", polished"), and it
+    dominates."""
+    import dataclasses
+
+    import experiments.dominance as dominance
+    from gp_rhc.config import load_config, tomllib
+    from gp_rhc.envs import make
+    from gp_rhc.policies import agent_policy
+    from gp_rhc.runner import run
+
+    cfg = load_config("tests/fixtures/tiny.toml", b=0.5)
+    run(cfg, tmp_path / "sweep" / "run")
+    poor = agent_policy(make(cfg.task, **cfg.task_options))
+    poor.set_vector(torch.full_like(poor.vector(), 3.0))
+    starts = []
+
+    def planted(task, start, *args, **kwargs):
+        starts.append(start.policy.vector().tolist())
+        return dataclasses.replace(start, policy=poor, source=start.source + ", polished")
+
+    monkeypatch.setattr(dominance, "polish_pi_star", planted)
+    flags = "--polish 2 --particles 8 --br-iters 10 --br-restarts 2 --top 3"
+    dominance.main([str(tmp_path / "sweep"), *flags.split()])
+    printed = capsys.readouterr().out
+    table = printed[printed.index("[ledger]") :].split("\n\n")[0]
+    assert tomllib.loads(table)["ledger"]["oracle_policy"] == starts[0]
+    assert "pi* polished from 'best of the dominance check: " in printed
+    assert "polished':" not in printed
+    assert "pi* dominates: yes" in printed
+
+
 def test_the_paper_code_scripts_refuse_a_checkpoint_of_another_config(tmp_path):
     """over_starts.py and replan.py read a run's checkpoint through ``load_ended_run``: a
     finished tiny run's checkpoint is read, and once the folder's config.json says another
