@@ -148,17 +148,14 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
     agent it started from, with ", polished" when the answer was kept."""
     gen = torch.Generator().manual_seed(args.seed + 2)
     noise = CommonNoise.draw(task, args.particles, gen)
-    kw = dict(generator=gen, margin=args.margin)
-    start = score_candidates(
+    start = best_on_draw(
         task,
-        [policy for _, _, policy, _ in agents],
-        adversary_policy(task),
         b,
-        noise,
+        [policy for _, _, policy, _ in agents],
         [f"best of the dominance check: {name}" for name, *_ in agents],
-        args.br_restarts,
-        iters=args.br_iters,
-        **kw,
+        noise,
+        gen,
+        args,
     )
     answer = polish_pi_star(
         task,
@@ -169,9 +166,28 @@ def polish(task, b: float, agents: list, rounds: int, args) -> Oracle:
         candidates=args.candidates,
         br_iters=args.br_iters,
         br_restarts=args.br_restarts,
-        **kw,
+        generator=gen,
+        margin=args.margin,
     )
     return held_out_choice(task, b, [answer, start], args)
+
+
+def best_on_draw(task, b: float, policies: list, sources: list[str], noise, gen, args) -> Oracle:
+    """The best of ``policies`` by the oracle's rule (robustly feasible ``args.margin``
+    standard errors above b, then the largest robust J_r) on one draw ``noise``, best
+    responses of ``args.br_iters`` x ``args.br_restarts`` started from ``gen``."""
+    return score_candidates(
+        task,
+        policies,
+        adversary_policy(task),
+        b,
+        noise,
+        sources,
+        args.br_restarts,
+        generator=gen,
+        iters=args.br_iters,
+        margin=args.margin,
+    )
 
 
 def held_out_choice(task, b: float, solves: list[Oracle], args) -> Oracle:
@@ -181,17 +197,9 @@ def held_out_choice(task, b: float, solves: list[Oracle], args) -> Oracle:
     answer can be below its start on every other one (theory/README.md choice 69). The
     first of ``solves`` wins a tie."""
     gen = torch.Generator().manual_seed(args.seed + 6)
-    return score_candidates(
-        task,
-        [o.policy for o in solves],
-        adversary_policy(task),
-        b,
-        CommonNoise.draw(task, args.particles, gen),
-        [o.source for o in solves],
-        args.br_restarts,
-        generator=gen,
-        iters=args.br_iters,
-        margin=args.margin,
+    noise = CommonNoise.draw(task, args.particles, gen)
+    return best_on_draw(
+        task, b, [o.policy for o in solves], [o.source for o in solves], noise, gen, args
     )
 
 
