@@ -444,6 +444,24 @@ def test_each_dominant_oracle_sweep_differs_from_its_sweeps_in_the_ledger_only(
         assert a == b, key
 
 
+def test_sigma03_probe_differs_from_the_observation_config_in_the_es_perturbation_only():
+    """The docs compare observation_sigma03.toml's runs with observation_fresh_floor.toml's
+    as "nothing else changed": the two configs are equal but for planner.options.sigma,
+    0.3 there and the planner's default 0.1 here."""
+    import inspect
+
+    from gp_rhc.config import load_config
+    from gp_rhc.planners.evolution import EvolutionPlanner
+
+    folder = "experiments/pendulum_paper_code"
+    base = load_config(f"{folder}/observation_fresh_floor.toml").to_dict()
+    probe = load_config(f"{folder}/observation_sigma03.toml").to_dict()
+    assert probe["planner"]["options"].pop("sigma") == 0.3
+    default = inspect.signature(EvolutionPlanner).parameters["sigma"].default
+    assert base["planner"]["options"].get("sigma", default) == 0.1
+    assert probe == base
+
+
 def test_calibrate_beta_scores_each_episode_held_out_against_the_noiseless_f(tmp_path):
     """On a finished tiny run (3 episodes of 5 steps), the ratios after the first episode
     are those of a GP written out by hand (RBF, zero mean, dense solve) on the episodes
