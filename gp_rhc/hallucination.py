@@ -74,11 +74,21 @@ class Timings:
 
 
 def _steps(task, policy, adversary, step, noise: CommonNoise):
-    """Yield (s_h, a_h, abar_h, s_{h+1}) along one rollout with s' = step(s, a, abar, h);
-    inputs are validated once per step (shapes, finiteness, boxes)."""
-    s = noise.s0
+    """Yield (s_h, a_h, abar_h, s_{h+1}) along one rollout with s' = step(s, a, abar, h).
+
+    Inputs are validated at every step (shapes, finiteness, boxes): in full by
+    ``Task.check_inputs`` at the first step and whenever the shapes change, else by the
+    one-synchronisation ``Task.inputs_pass``, falling back to ``check_inputs`` (which
+    raises naming the fault) where it fails. Where the shapes are those accepted before,
+    ``check_inputs`` would return its inputs unchanged, so both give the same rollout.
+    """
+    s, accepted = noise.s0, None
     for h in range(task.horizon):
-        s, a, abar = task.check_inputs("rollout", s, policy(s), adversary(s))
+        a, abar = policy(s), adversary(s)
+        shapes = (s.shape, getattr(a, "shape", None), getattr(abar, "shape", None))
+        if shapes != accepted or not task.inputs_pass(s, a, abar):
+            s, a, abar = task.check_inputs("rollout", s, a, abar)
+            accepted = (s.shape, a.shape, abar.shape)
         s_next = step(s, a, abar, h)
         yield s, a, abar, s_next
         s = s_next

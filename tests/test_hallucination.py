@@ -72,3 +72,64 @@ def test_bad_beta_and_mismatched_model(linear):
         HallucinatedModel(linear, model, 0.0, noise)
     with pytest.raises(ValueError, match="model maps 4 -> 2 but task 'pendulum' needs"):
         HallucinatedModel(make("pendulum"), model, 1.0, noise)
+
+
+class _LeavesBoxAt:
+    """An agent that is inside its box until step ``h`` of the rollout, then outside."""
+
+    def __init__(self, h: int, high: float, dim: int = 1):
+        self.calls, self.h, self.high, self.dim = 0, h, high, dim
+
+    def __call__(self, s):
+        self.calls += 1
+        level = 2 * self.high if self.calls > self.h else 0.0
+        return torch.full((*s.shape[:-1], self.dim), level, dtype=torch.float64)
+
+
+def test_a_rollout_checks_every_step_not_only_the_first():
+    """A state that turns NaN at step 3, or an action that leaves its box at step 2, must
+    raise the full check's message there (the per-step check falls back to it), not pass
+    into the sums (an indicator cost reads NaN as 0)."""
+    from gp_rhc.hallucination import rollout_sums, true_step
+
+    task = make("pendulum")
+    noise = CommonNoise.draw(task, 4, torch.Generator().manual_seed(0))
+    adv = adversary_policy(task)
+    clean = true_step(task, noise)
+
+    def turns_nan(s, a, abar, h):
+        out = clean(s, a, abar, h)
+        return out * float("nan") if h == 2 else out  # s_3 is NaN
+
+    still = _LeavesBoxAt(task.horizon, 1.0)  # a = 0 whatever s: only s carries the NaN
+    still_adv = _LeavesBoxAt(task.horizon, 1.0, task.adversary_dim)
+    with pytest.raises(ValueError, match=r"pendulum.rollout: `s` has 8 non-finite entries"):
+        rollout_sums(task, still, still_adv, turns_nan, noise)
+    high = float(task.action_high)
+    with pytest.raises(ValueError, match=r"pendulum.rollout: `a` leaves its box"):
+        rollout_sums(task, _LeavesBoxAt(2, high), adv, clean, noise)
+    J_r, _ = rollout_sums(task, _LeavesBoxAt(task.horizon, high), adv, clean, noise)
+    assert torch.isfinite(J_r).all()  # inside the box throughout: no error
+
+
+def test_the_per_step_check_gives_the_rollout_of_the_full_check(monkeypatch):
+    """The one-synchronisation check must not change a rollout: values and gradients of a
+    batched hallucinated J_pair equal, bit for bit, those with ``Task.check_inputs`` at
+    every step (the path it replaces)."""
+    from gp_rhc.envs.base import Task
+
+    task = make("pendulum")
+    hm = hallucinated(task, n_data=40, beta=1.5, n=6)
+    pi = agent_policy(task).randomize(torch.Generator().manual_seed(4))
+    adv = adversary_policy(task).randomize(torch.Generator().manual_seed(5))
+    eta_r, eta_u = (eta_policy(task).randomize(torch.Generator().manual_seed(k)) for k in (6, 7))
+
+    def run():
+        J_r, J_u = hm.J_pair(pi, adv, eta_r, eta_u)
+        grads = torch.autograd.grad(J_r.value + J_u.value, [*pi.parameters(), *adv.parameters()])
+        return [J_r.value, J_u.value, *grads]
+
+    fast = run()
+    monkeypatch.setattr(Task, "inputs_pass", lambda self, s, a, abar: False)
+    full = run()
+    assert all(torch.equal(x, y) for x, y in zip(fast, full, strict=True))

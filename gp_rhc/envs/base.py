@@ -15,6 +15,7 @@ import torch
 
 from gp_rhc.jacobian import max_jacobian_norm
 from gp_rhc.validation import (
+    BOX_TOLERANCE,
     broadcast_batch,
     check_batch,
     check_in_box,
@@ -180,6 +181,23 @@ class Task:
             a.expand(*batch, self.action_dim),
             abar.expand(*batch, self.adversary_dim),
         )
+
+    def inputs_pass(self, s: torch.Tensor, a: torch.Tensor, abar: torch.Tensor) -> bool:
+        """Whether ``check_inputs`` would accept (s, a, abar) as they are, given shapes it
+        has accepted before: floating tensors, s finite, the actions in their boxes (a
+        non-finite action never is). One synchronisation instead of ``check_inputs``'s
+        five, for a rollout's every step; where it says no, ``check_inputs`` names the
+        fault.
+        """
+        if not all(isinstance(x, torch.Tensor) and x.is_floating_point() for x in (s, a, abar)):
+            return False
+        ok = torch.isfinite(s).all()
+        for x, low, high in (
+            (a, self.action_low, self.action_high),
+            (abar, self.adversary_low, self.adversary_high),
+        ):  # check_in_box's own excess, so the two agree at the boundary
+            ok = ok & (torch.maximum(low - x, x - high) <= BOX_TOLERANCE).all()
+        return bool(ok)
 
     # -- sampling ----------------------------------------------------------------------
 

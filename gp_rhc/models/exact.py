@@ -20,7 +20,7 @@ import gpytorch
 import torch
 
 from gp_rhc.models.cholesky import JitterLog, QuadForm, append_rows, robust_cholesky
-from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate, make_kernel
+from gp_rhc.models.kernels import CrossKernel, cross_times, evaluate, make_kernel, prior_variance
 from gp_rhc.validation import require_choice, require_float, require_int
 
 MeanFn = Callable[[torch.Tensor], torch.Tensor]
@@ -299,7 +299,7 @@ class ExactGPModel:
             (mean, std), each [..., p], differentiable in ``z``.
         """
         zf, batch = check_query(z, self.input_dim), z.shape[:-1]
-        prior_var = evaluate(self.kernel, zf, zf, diag=True).expand(self.output_dim, zf.shape[0])
+        prior_var = prior_variance(self.kernel, zf).expand(self.output_dim, zf.shape[0])
         mean = self.prior_mean(zf)
         if self.L is None:
             var = prior_var

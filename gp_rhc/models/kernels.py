@@ -118,6 +118,22 @@ def evaluate(kernel, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False) -> 
     return out if isinstance(out, torch.Tensor) else out.to_dense()
 
 
+def prior_variance(kernel: gpytorch.kernels.ScaleKernel, z: torch.Tensor) -> torch.Tensor:
+    """The prior variance k(z, z) [p, M] at inputs z [M, d], differentiable.
+
+    A stationary kernel (RBF, Matern, the RBF periodic in angles) has k(z, z) = its
+    outputscale at every z, so no kernel is evaluated: inside a planning rollout this is
+    one of the few per-step calls that is pure overhead (gpytorch embeds, scales and
+    differences z against itself to find 1). The values are those of gpytorch's own
+    diagonal bit for bit (``tests/test_models.py``). Other kernels (linear) evaluate it.
+    """
+    base = kernel.base_kernel
+    base = base.base if isinstance(base, AngleEmbedding) else base
+    if isinstance(base, gpytorch.kernels.RBFKernel | gpytorch.kernels.MaternKernel):
+        return kernel.outputscale[:, None].expand(kernel.outputscale.numel(), z.shape[0])
+    return evaluate(kernel, z, z, diag=True)
+
+
 def kernel_bound(
     kernel: gpytorch.kernels.ScaleKernel, z: torch.Tensor | None = None
 ) -> torch.Tensor:

@@ -110,6 +110,25 @@ def test_information_gain_equals_direct_log_det():
     assert torch.allclose(model.information_gain, direct, rtol=1e-10)
 
 
+@pytest.mark.parametrize("kernel", ["rbf", "matern12", "matern32", "matern52", "linear", "angles"])
+def test_prior_variance_is_gpytorchs_diagonal_bit_for_bit(kernel):
+    """Independent reference: gpytorch's own k(z, z) (``diag=True``), which the shortcut
+    for stationary kernels (the outputscale, no kernel evaluated) must equal exactly, so
+    planning rollouts that use it give the same numbers as before it."""
+    from gp_rhc.models.kernels import evaluate, make_kernel, prior_variance
+
+    name, angles = ("rbf_angles", (1,)) if kernel == "angles" else (kernel, ())
+    k = make_kernel(name, D, P, [0.5, 0.7, 0.9, 1.1], [0.5, 1.0, 2.0], angles=angles)
+    z = torch.randn(7, D, generator=torch.Generator().manual_seed(3), dtype=torch.float64) * 3
+    z.requires_grad_(True)
+    ours, ref = prior_variance(k, z), evaluate(k, z, z, diag=True)
+    assert ours.shape == ref.shape == (P, 7) and torch.equal(ours, ref)
+    if kernel != "linear":  # k(z, z) does not move with z
+        assert torch.equal(ours, k.outputscale.detach()[:, None].expand(P, 7))
+        (grad,) = torch.autograd.grad(ours.sum(), z, allow_unused=True)
+        assert grad is None or not grad.any()
+
+
 def test_empty_model_predicts_the_prior():
     model = ExactGPModel(D, P, outputscale=2.0, mean=mean_fn)
     zq = torch.rand(3, D, dtype=torch.float64)
