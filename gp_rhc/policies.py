@@ -209,12 +209,28 @@ class RBFPolicy(BoxPolicy):
         tensor of differences (4-5x faster at 528 inputs and 100 centres; equal to the
         direct form to rounding, ``tests/test_policies.py``).
         """
-        y, c, w, a = x[..., self.seen], self.centers, self.inv_lengthscale.pow(2), self.angle
-        F = torch.cat([torch.cos(y[..., a]), torch.sin(y[..., a]), y[..., ~a]], -1)
-        G = torch.cat([torch.cos(c[:, a]), torch.sin(c[:, a]), c[:, ~a]], -1)
-        b = -0.5 * (c[:, ~a].pow(2) * w[~a]).sum(-1) - w[a].sum()  # [m]
-        a_y = -0.5 * (y[..., ~a].pow(2) * w[~a]).sum(-1, keepdim=True)  # [..., 1]
-        return torch.exp((a_y + b + (F * torch.cat([w[a], w[a], w[~a]])) @ G.T).clamp_max(0.0))
+        seen_angles, seen_other, G, b, w_other, w_F = self._centre_terms()
+        y_angles, y_other = x[..., seen_angles], x[..., seen_other]
+        F = torch.cat([torch.cos(y_angles), torch.sin(y_angles), y_other], -1)
+        a_y = -0.5 * (y_other.pow(2) * w_other).sum(-1, keepdim=True)  # [..., 1]
+        return torch.exp((a_y + b + (F * w_F) @ G.T).clamp_max(0.0))
+
+    def _centre_terms(self) -> tuple[torch.Tensor, ...]:
+        """What ``basis`` needs of the centres and lengthscales alone: the input indices of
+        the angles and of the other read inputs, G(c) [m, f'], b(c) [m], the weights of
+        the non-angle inputs and of F. Computed once and again whenever one of those
+        buffers is replaced or changed in place (a rollout calls ``basis`` at every step,
+        and these small operations were most of its time at 16 inputs)."""
+        buffers = (self.centers, self.inv_lengthscale, self.angle, self.seen)
+        key = tuple((id(t), t._version) for t in buffers)
+        if self.__dict__.get("_terms_key") != key:
+            c, w, a = self.centers, self.inv_lengthscale.pow(2), self.angle
+            G = torch.cat([torch.cos(c[:, a]), torch.sin(c[:, a]), c[:, ~a]], -1)
+            b = -0.5 * (c[:, ~a].pow(2) * w[~a]).sum(-1) - w[a].sum()  # [m]
+            w_F = torch.cat([w[a], w[a], w[~a]])
+            terms = (self.seen[a], self.seen[~a], G, b, w[~a], w_F)
+            self.__dict__.update(_terms=terms, _terms_key=key)
+        return self.__dict__["_terms"]
 
     def pre_squash(self, x: torch.Tensor) -> torch.Tensor:
         return self.basis(x) @ self.W.T + self.c

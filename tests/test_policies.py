@@ -136,6 +136,27 @@ def test_rbf_basis_equals_the_direct_distance_form():
     assert pol.basis(at)[0, 3].item() == pytest.approx(1.0, abs=1e-14)
 
 
+def test_rbf_basis_follows_its_centres_when_they_change():
+    """The centre terms are cached: after the centres change in place, or arrive by
+    ``load_state_dict``, the basis must be that of a policy built with the new centres."""
+    g = torch.Generator().manual_seed(7)
+    centers = torch.rand(5, 2, generator=g, dtype=torch.float64) * 6 - 3
+    x = torch.rand(3, 3, generator=g, dtype=torch.float64) * 6 - 3
+
+    def rbf(c):
+        return RBFPolicy(
+            3, LOW, HIGH, centers=c.clone(), lengthscale=0.8, periodic=[2], features=[0, 2]
+        )
+
+    pol = rbf(centers)
+    before = pol.basis(x)
+    with torch.no_grad():
+        pol.centers.mul_(0.5)
+    assert torch.equal(pol.basis(x), rbf(0.5 * centers).basis(x))
+    pol.load_state_dict(rbf(centers).state_dict())
+    assert torch.equal(pol.basis(x), before)
+
+
 def test_default_rbf_agent_covers_the_state_box_with_periodic_angles():
     """`agent_policy(task, "rbf")` (what `planner.policy = "rbf"` builds): centres in the
     state box (angles in [-pi, pi)), the pendulum's angle periodic, a record round trip."""

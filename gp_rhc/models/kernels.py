@@ -31,12 +31,17 @@ class AngleEmbedding(gpytorch.kernels.Kernel):
 
     def embed(self, x: torch.Tensor) -> torch.Tensor:
         """e(x) [..., d + len(angles)]: each angle th becomes (cos th, sin th) at its
-        position, the other inputs are kept."""
-        parts = []
-        for k in range(x.shape[-1]):
-            xk = x[..., k]
-            parts += [torch.cos(xk), torch.sin(xk)] if k in self.angles else [xk]
-        return torch.stack(parts, -1)
+        position, the other inputs are kept (one cos, one sin and one gather for all
+        columns: a planning rollout embeds its queries at every step)."""
+        d = x.shape[-1]
+        if self.__dict__.get("_order_d") != d:  # the gather's order for d inputs
+            A, order = len(self.angles), []
+            for k in range(d):
+                j = self.angles.index(k) if k in self.angles else None
+                order += [k] if j is None else [d + j, d + A + j]
+            self.__dict__.update(_order_d=d, _order=torch.tensor(order))
+        angles = x[..., list(self.angles)]
+        return torch.cat([x, torch.cos(angles), torch.sin(angles)], -1)[..., self._order]
 
     def forward(self, x1, x2, diag: bool = False, **params):
         return self.base.forward(self.embed(x1), self.embed(x2), diag=diag, **params)

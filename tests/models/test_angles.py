@@ -141,3 +141,22 @@ def test_the_sparse_gp_with_every_point_inducing_is_the_exact_angle_gp():
         assert torch.allclose(a, b, atol=1e-5), (a - b).abs().max()
     for a, b in zip(sparse.predict(z), sparse.predict(z + turn), strict=True):
         assert torch.allclose(a, b, atol=1e-8)
+
+
+def test_the_embedding_puts_cos_and_sin_at_each_angles_place():
+    """Two angles, given out of order, among five inputs of a [2, 3, 5] batch: written out
+    by hand, each angle th at its own position becomes (cos th, sin th), the rest kept,
+    bit for bit (the kernel's rows, cached on embedded data, depend on this order)."""
+    import gpytorch
+
+    from gp_rhc.models.kernels import AngleEmbedding
+
+    emb = AngleEmbedding(gpytorch.kernels.RBFKernel(ard_num_dims=7), angles=(3, 1))
+    x = torch.randn(2, 3, 5, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    c, s = torch.cos, torch.sin
+    want = torch.stack(
+        [x[..., 0], c(x[..., 1]), s(x[..., 1]), x[..., 2], c(x[..., 3]), s(x[..., 3]), x[..., 4]],
+        -1,
+    )
+    assert torch.equal(emb.embed(x), want)
+    assert torch.equal(emb.embed(x[0, :, :4]), want[0, :, :6])  # another width: a new order
