@@ -172,7 +172,7 @@ class RBFPolicy(BoxPolicy):
         if not feats or any(not 0 <= k < input_dim for k in feats):
             raise ValueError(f"`features` must index inputs 0..{input_dim - 1}, got {feats}")
         f = len(feats)
-        centers = torch.as_tensor(centers, dtype=torch.float64)
+        centers = torch.as_tensor(centers, dtype=torch.float64).clone()  # not the caller's
         if centers.dim() != 2 or centers.shape[1] != f:
             raise ValueError(f"`centers` must be [m, {f}], got {tuple(centers.shape)}")
         ls = torch.as_tensor(lengthscale, dtype=torch.float64).reshape(-1)

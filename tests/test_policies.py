@@ -138,18 +138,20 @@ def test_rbf_basis_equals_the_direct_distance_form():
 
 def test_rbf_basis_follows_its_centres_when_they_change():
     """The centre terms are cached: after the centres change in place, or arrive by
-    ``load_state_dict``, the basis must be that of a policy built with the new centres."""
+    ``load_state_dict``, the basis must be that of a policy built with the new centres;
+    a change to the caller's tensor must not reach the policy."""
     g = torch.Generator().manual_seed(7)
     centers = torch.rand(5, 2, generator=g, dtype=torch.float64) * 6 - 3
     x = torch.rand(3, 3, generator=g, dtype=torch.float64) * 6 - 3
 
     def rbf(c):
-        return RBFPolicy(
-            3, LOW, HIGH, centers=c.clone(), lengthscale=0.8, periodic=[2], features=[0, 2]
-        )
+        return RBFPolicy(3, LOW, HIGH, centers=c, lengthscale=0.8, periodic=[2], features=[0, 2])
 
-    pol = rbf(centers)
+    caller = centers.clone()
+    pol = rbf(caller)
     before = pol.basis(x)
+    caller.add_(1.0)  # the caller's tensor: the policy holds its own copy
+    assert torch.equal(pol.basis(x), before)
     with torch.no_grad():
         pol.centers.mul_(0.5)
     assert torch.equal(pol.basis(x), rbf(0.5 * centers).basis(x))
