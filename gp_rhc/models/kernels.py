@@ -130,7 +130,7 @@ def prior_variance(kernel: gpytorch.kernels.ScaleKernel, z: torch.Tensor) -> tor
     outputscale at every z, so no kernel is evaluated: inside a planning rollout this is
     one of the few per-step calls that is pure overhead (gpytorch embeds, scales and
     differences z against itself to find 1). The values are those of gpytorch's own
-    diagonal bit for bit (``tests/test_models.py``). Other kernels (linear) evaluate it.
+    diagonal bit for bit (``tests/models/test_exact.py``). Other kernels (linear) evaluate it.
     """
     base = kernel.base_kernel
     base = base.base if isinstance(base, AngleEmbedding) else base
