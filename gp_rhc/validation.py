@@ -91,6 +91,14 @@ def check_batch(where: str, name: str, x: object, dim: int) -> torch.Tensor:
     return x
 
 
+def box_excess(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """How far each entry of ``x`` [..., d] lies outside [low, high] (low, high [d]):
+    max(low - x, x - high) [..., d], negative inside the box, NaN where x is NaN. The one
+    formula that [`check_in_box`][gp_rhc.validation.check_in_box] and
+    ``Task.inputs_pass`` compare with BOX_TOLERANCE, so the two agree at the boundary."""
+    return torch.maximum(low - x, x - high)
+
+
 def check_in_box(
     where: str, name: str, x: torch.Tensor, low: torch.Tensor, high: torch.Tensor
 ) -> None:
@@ -103,7 +111,7 @@ def check_in_box(
         return
     low = low.to(x)
     high = high.to(x)
-    excess = torch.maximum(low - x, x - high).max()
+    excess = box_excess(x, low, high).max()
     if excess > BOX_TOLERANCE:
         raise ValueError(
             f"{where}: `{name}` leaves its box [{_fmt(low)}, {_fmt(high)}] by {float(excess):.3g}; "

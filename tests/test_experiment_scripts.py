@@ -606,3 +606,40 @@ def test_the_paper_code_scripts_refuse_a_checkpoint_of_another_config(tmp_path):
     done = subprocess.run([sys.executable, script, str(out)], capture_output=True, text=True)
     assert done.returncode != 0 and "IntegrityError" in done.stderr
     assert "checkpoint" in done.stderr
+
+
+def test_float_order_changes_the_gradient_path_and_nothing_else():
+    """The two plans of ``float_order.py`` differ only by gradient play's path: the same
+    path twice gives the same trace to the bit (every draw seeded as in a run), the one-
+    pass path declares its split at every evaluation and the other path at none, the
+    original ``objectives_of`` is back afterwards, and a config without a warm-up is
+    refused by name."""
+    from experiments.float_order import first_plan, relative_differences
+    from gp_rhc import solvers
+    from gp_rhc.config import load_config
+
+    original = solvers.objectives_of
+    cfg = load_config("tests/fixtures/tiny.toml", warmup_episodes=1)
+    one, plan_one = first_plan(cfg, one_pass=True)
+    again, plan_again = first_plan(cfg, one_pass=True)
+    other, _ = first_plan(cfg, one_pass=False)
+    assert solvers.objectives_of is original
+    assert len(one.values) == len(other.values) > 0
+    assert one.values == again.values and torch.equal(
+        plan_one.adversary.vector(), plan_again.adversary.vector()
+    )
+    assert all(one.one_pass) and not any(other.one_pass)
+    assert max(relative_differences(one, other)) <= 1e-12  # both paths are exact
+    with pytest.raises(ValueError, match="warmup_episodes"):
+        first_plan(load_config("tests/fixtures/tiny.toml", warmup_episodes=0), True)
+
+
+def test_float_order_reads_differences_where_solved_by_hand():
+    from experiments.float_order import Trace, first_above, relative_differences
+
+    a = Trace(values=[(1.0, 2.0), (10.0, 0.0), (3.0, 4.0)])
+    b = Trace(values=[(1.0, 2.0), (8.0, 0.0), (3.0, 5.0)])
+    # |10 - 8| / 8 = 0.25; J_u = 0 on both: no difference; |4 - 5| / 5 = 0.2
+    assert relative_differences(a, b) == [0.0, 0.25, pytest.approx(0.2)]
+    assert first_above([0.0, 0.25, 0.2], 0.1) == 1 and first_above([0.0, 0.2], 0.3) is None
+    assert first_above([0.1, 0.2], 0.1) == 1  # above, not at

@@ -16,6 +16,7 @@ import torch
 from gp_rhc.jacobian import max_jacobian_norm
 from gp_rhc.validation import (
     BOX_TOLERANCE,
+    box_excess,
     broadcast_batch,
     check_batch,
     check_in_box,
@@ -195,8 +196,8 @@ class Task:
         for x, low, high in (
             (a, self.action_low, self.action_high),
             (abar, self.adversary_low, self.adversary_high),
-        ):  # check_in_box's own excess, so the two agree at the boundary
-            ok = ok & (torch.maximum(low - x, x - high) <= BOX_TOLERANCE).all()
+        ):
+            ok = ok & (box_excess(x, low, high) <= BOX_TOLERANCE).all()
         return bool(ok)
 
     # -- sampling ----------------------------------------------------------------------

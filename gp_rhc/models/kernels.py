@@ -39,8 +39,9 @@ class AngleEmbedding(gpytorch.kernels.Kernel):
             for k in range(d):
                 j = self.angles.index(k) if k in self.angles else None
                 order += [k] if j is None else [d + j, d + A + j]
-            self.__dict__.update(_order_d=d, _order=torch.tensor(order))
-        angles = x[..., list(self.angles)]
+            index = torch.tensor(self.angles, dtype=torch.long)
+            self.__dict__.update(_order_d=d, _order=torch.tensor(order), _angle_index=index)
+        angles = x[..., self._angle_index]
         return torch.cat([x, torch.cos(angles), torch.sin(angles)], -1)[..., self._order]
 
     def forward(self, x1, x2, diag: bool = False, **params):
