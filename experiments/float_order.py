@@ -111,6 +111,17 @@ def first_above(diffs: list[float], tol: float) -> int | None:
     return next((k for k, d in enumerate(diffs) if d > tol), None)
 
 
+def solve_rows(trace: Trace, diffs: list[float]) -> list[tuple[int, int, float, float, float]]:
+    """Per solve of ``trace``: (solve, evaluations, its first, last and largest
+    difference), over the evaluations ``diffs`` covers."""
+    rows = []
+    for s in sorted(set(trace.solve)):
+        part = [d for d, sk in zip(diffs, trace.solve, strict=False) if sk == s]
+        if part:
+            rows.append((s, len(part), part[0], part[-1], max(part)))
+    return rows
+
+
 def pair_value(task, plan: PlanResult, starts: int) -> tuple[float, float]:
     """(J_r, J_u) of the planned pair on the true f over ``starts`` common draws."""
     noise = CommonNoise.draw(task, starts, torch.Generator().manual_seed(0))
@@ -143,11 +154,16 @@ def main(argv: list[str] | None = None) -> None:
     print(f"gradient-play evaluations: {counts}\n")
     print("| solve | evaluations | relative difference, first | last | largest |")
     print("|---|---|---|---|---|")
-    for s in sorted(set(a.solve)):
-        ks = [k for k, sk in enumerate(a.solve) if sk == s and k < len(diffs)]
-        if ks:
-            part = [diffs[k] for k in ks]
-            print(f"| {s} | {len(ks)} | {part[0]:.1e} | {part[-1]:.1e} | {max(part):.1e} |")
+    rows = solve_rows(a, diffs)
+    shown = next((k + 1 for k, r in enumerate(rows) if r[4] > TOLS[-1]), len(rows))
+    for s, n, first, last, largest in rows[:shown]:
+        print(f"| {s} | {n} | {first:.1e} | {last:.1e} | {largest:.1e} |")
+    if rows[shown:]:
+        rest = sorted(r[4] for r in rows[shown:])
+        print(
+            f"| {rows[shown][0]}-{rows[-1][0]} | {sum(r[1] for r in rows[shown:])} | | | "
+            f"median {rest[len(rest) // 2]:.1e}, most {rest[-1]:.1e} |"
+        )
     print()
     for tol in TOLS:
         k = first_above(diffs, tol)

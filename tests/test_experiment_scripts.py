@@ -635,7 +635,7 @@ def test_float_order_changes_the_gradient_path_and_nothing_else():
 
 
 def test_float_order_reads_differences_where_solved_by_hand():
-    from experiments.float_order import Trace, first_above, relative_differences
+    from experiments.float_order import Trace, first_above, relative_differences, solve_rows
 
     a = Trace(values=[(1.0, 2.0), (10.0, 0.0), (3.0, 4.0)])
     b = Trace(values=[(1.0, 2.0), (8.0, 0.0), (3.0, 5.0)])
@@ -643,3 +643,7 @@ def test_float_order_reads_differences_where_solved_by_hand():
     assert relative_differences(a, b) == [0.0, 0.25, pytest.approx(0.2)]
     assert first_above([0.0, 0.25, 0.2], 0.1) == 1 and first_above([0.0, 0.2], 0.3) is None
     assert first_above([0.1, 0.2], 0.1) == 1  # above, not at
+    assert solve_rows(Trace(solve=[0, 0, 1], values=a.values), [0.0, 0.25, 0.2]) == [
+        (0, 2, 0.0, 0.25, 0.25),
+        (1, 1, 0.2, 0.2, 0.2),
+    ]
