@@ -148,6 +148,11 @@ def main(argv: list[str] | None = None) -> None:
     for name, one_pass in (("one pass", True), ("per objective", False)):
         traces[name], plans[name] = first_plan(cfg, one_pass)
     a, b = traces["one pass"], traces["per objective"]
+    if not any(a.one_pass):
+        raise SystemExit(
+            f"{args.config}: its plan makes no gradient-play evaluation with the one-pass "
+            "split (no gradient play, or one eta for J_r and J_u): both paths are the same"
+        )
     diffs = relative_differences(a, b)
     print(f"{args.config}, seed {cfg.seed}: the first plan on both gradient paths")
     counts = f"{len(a.values)} (one pass), {len(b.values)} (per objective)"
