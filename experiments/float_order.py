@@ -35,7 +35,8 @@ from gp_rhc.config import load_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise, true_J
 from gp_rhc.planners.base import PlanResult
-from gp_rhc.seeding import INIT_STREAM, WARMUP_STREAM, generator
+from gp_rhc.runner import warmup_data
+from gp_rhc.seeding import INIT_STREAM, generator
 
 TOLS = (1e-12, 1e-6, 1e-2)  # the sizes of difference whose first evaluation is reported
 
@@ -83,14 +84,12 @@ def traced(one_pass: bool):
 
 def first_plan(cfg, one_pass: bool) -> tuple[Trace, PlanResult]:
     """The plan after ``cfg``'s warm-up (the run's warm-up data, initial players and
-    generators: ``runner.warm_up``) on one gradient path, and its trace."""
+    generators: ``runner.warmup_data``) on one gradient path, and its trace."""
     if not cfg.warmup_episodes:
         raise ValueError("warmup_episodes: the config has no warm-up; set it to 1 or more")
     task = make(cfg.task, **cfg.task_options)
     algo = make_algorithm(task, cfg, cfg.b, generator(cfg.seed, INIT_STREAM))
-    gen = generator(cfg.seed, WARMUP_STREAM)
-    with torch.no_grad():
-        traj = task.random_rollout(cfg.warmup_episodes, gen)
+    traj, gen = warmup_data(task, cfg)
     with traced(one_pass) as trace:
         plan = algo.warm_up(traj, gen)
     return trace, plan

@@ -448,6 +448,16 @@ def episode_record(algo, episode: int, traj, run_hash: str) -> EpisodeRecord:
     )
 
 
+def warmup_data(task, cfg: RunConfig):
+    """The warm-up's ``cfg.warmup_episodes`` true episodes of uniformly random a and abar
+    and the generator they were drawn from (stream ``WARMUP_STREAM``), which the first
+    plan goes on to use: ``(Trajectory, torch.Generator)``."""
+    gen = generator(cfg.seed, WARMUP_STREAM)
+    with torch.no_grad():
+        traj = task.random_rollout(cfg.warmup_episodes, gen)
+    return traj, gen
+
+
 def warm_up(task, algo, cfg: RunConfig, out: Path, run_hash: str) -> None:
     """Data D_0 before episode 1 (theory/README.md choice 54): ``cfg.warmup_episodes``
     true episodes of uniformly random a and abar
@@ -458,9 +468,7 @@ def warm_up(task, algo, cfg: RunConfig, out: Path, run_hash: str) -> None:
     """
     if not cfg.warmup_episodes:
         return
-    gen = generator(cfg.seed, WARMUP_STREAM)
-    with torch.no_grad():
-        traj = task.random_rollout(cfg.warmup_episodes, gen)
+    traj, gen = warmup_data(task, cfg)
     Z = traj.inputs.reshape(-1, task.input_dim)
     write_warmup(out, Z, traj.targets.reshape(-1, task.state_dim), run_hash)
     algo.warm_up(traj, gen)
