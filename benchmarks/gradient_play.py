@@ -19,6 +19,7 @@ lines 9 and 10 of gradient play, 8 particles. Run: ``python benchmarks/gradient_
 from __future__ import annotations
 
 import copy
+import dataclasses
 import sys
 import time
 
@@ -37,8 +38,9 @@ def play(hm, program, players0, iters: int, halves: bool) -> tuple[float, list[t
     """Seconds per iteration of ``iters`` gradient-play rounds from copies of ``players0``
     (pi, adversary, etas), and the final parameters."""
     pi, adv, etas = copy.deepcopy(players0)
+    program = dataclasses.replace(program, one_pass=halves)
     players = players_of(program, pi, adv, etas, 0.05)
-    objectives = objectives_of(evaluator(hm, pi, adv, etas, program), program, halves)
+    objectives = objectives_of(evaluator(hm, pi, adv, etas, program), program)
     t0 = time.perf_counter()
     gradient_play(players, objectives, "L", iters, tol=0.0)
     seconds = (time.perf_counter() - t0) / iters

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -62,8 +63,9 @@ def traced(one_pass: bool):
     every evaluation recorded in the yielded `Trace`."""
     trace, original, solves = Trace(), solvers.objectives_of, [0]
 
-    def objectives_of(evaluate, program, halves=True):
-        inner, index = original(evaluate, program, halves and one_pass), solves[0]
+    def objectives_of(evaluate, program):
+        path = dataclasses.replace(program, one_pass=program.one_pass and one_pass)
+        inner, index = original(evaluate, path), solves[0]
         solves[0] += 1
 
         def objectives() -> dict:

@@ -178,6 +178,12 @@ class PlannerConfig:
     options: dict = field(
         default_factory=dict, metadata={"doc": "keyword options of the planner's factory"}
     )
+    one_pass: bool = setting(
+        True,
+        doc="gradient play: J_r's and J_u's gradients from one backward pass (false: one "
+        "per objective, the float order before commit e436012; both exact)",
+        omit_default=True,
+    )
 
 
 @dataclass(frozen=True)

@@ -233,6 +233,11 @@ class Program:
             eqn:pes_def).
         adversary_moves: False: the adversary is held as given (the nominal baseline's
             line 9 plans against the box's centre).
+        one_pass: separate etas: every player's gradients of J_r and J_u from one
+            backward pass of J_r + J_u through the halves of one rollout
+            ([`HalfSplit`][gp_rhc.hallucination.HalfSplit]); False: one pass per
+            objective. Both are exact and differ only in the float order
+            (``planner.one_pass``; theory/README.md, choice 70).
     """
 
     line: int
@@ -242,6 +247,7 @@ class Program:
     joint: bool = False
     eta_sign: int = 1
     adversary_moves: bool = True
+    one_pass: bool = True
 
     def __post_init__(self) -> None:
         if self.line not in (9, 10):
@@ -281,10 +287,13 @@ def line9(
     eta_mode: str = "separate",
     eta_sense: str = "optimistic",
     adversary_moves: bool = True,
+    one_pass: bool = True,
 ) -> Program:
     """Line 9's program: max_pi min_pibar L^(o)(pi, pibar) with optimistic etas (by
-    default); ``adversary_moves=False`` plans against the given adversary (nominal)."""
-    return Program(9, lam, b, objective, _eta_mode(eta_mode), eta_sign(eta_sense), adversary_moves)
+    default); ``adversary_moves=False`` plans against the given adversary (nominal);
+    ``one_pass`` as [`Program`][gp_rhc.solvers.Program]'s."""
+    joint, sign = _eta_mode(eta_mode), eta_sign(eta_sense)
+    return Program(9, lam, b, objective, joint, sign, adversary_moves, one_pass)
 
 
 def line10(
@@ -293,10 +302,12 @@ def line10(
     objective: str = "rectified",
     eta_mode: str = "separate",
     eta_sense: str = "pessimistic",
+    one_pass: bool = True,
 ) -> Program:
     """Line 10's program: min_pibar L^(p)(pi_t, pibar) with pi_t fixed and pessimistic
-    etas (by default)."""
-    return Program(10, lam, b, objective, _eta_mode(eta_mode), eta_sign(eta_sense))
+    etas (by default); ``one_pass`` as [`Program`][gp_rhc.solvers.Program]'s."""
+    joint, sign = _eta_mode(eta_mode), eta_sign(eta_sense)
+    return Program(10, lam, b, objective, joint, sign, one_pass=one_pass)
 
 
 def evaluator(
@@ -317,18 +328,16 @@ def evaluator(
     return evaluate
 
 
-def objectives_of(
-    evaluate: Callable[..., dict[str, Estimate]], program: Program, halves: bool = True
-) -> Objectives:
+def objectives_of(evaluate: Callable[..., dict[str, Estimate]], program: Program) -> Objectives:
     """Values for gradient play; with separate etas L is declared J_r + w J_u (rectified:
     w = lam where the constraint is violated, else 0; Lagrangian: w = nu), so its gradient
-    needs no pass of its own; with ``halves`` the rollout's
+    needs no pass of its own; with ``program.one_pass`` the rollout's
     [`HalfSplit`][gp_rhc.hallucination.HalfSplit] is declared too, so that J_r and J_u
     share one pass (false: one pass each, the path ``benchmarks/gradient_play.py``
     compares with)."""
 
     def objectives() -> dict:
-        split = None if program.joint or not halves else HalfSplit()
+        split = None if program.joint or not program.one_pass else HalfSplit()
         est = evaluate(split)
         vals = {k: v.value for k, v in est.items()}
         if split:

@@ -634,6 +634,25 @@ def test_float_order_changes_the_gradient_path_and_nothing_else():
         first_plan(load_config("tests/fixtures/tiny.toml", warmup_episodes=0), True)
 
 
+def test_planner_one_pass_false_plans_on_the_per_objective_path():
+    """``planner.one_pass = false`` makes a run plan exactly as ``float_order.py``'s
+    per-objective path: no evaluation declares the one-pass split, and the trace and the
+    planned adversary are those of that path to the bit; at its default the key stays out
+    of the run's config dict (and so of its hash)."""
+    from experiments.float_order import first_plan
+    from gp_rhc.config import load_config
+
+    default = load_config("tests/fixtures/tiny.toml", warmup_episodes=1)
+    off = load_config("tests/fixtures/tiny.toml", warmup_episodes=1, planner={"one_pass": False})
+    reference, plan_reference = first_plan(default, one_pass=False)
+    trace, plan = first_plan(off, one_pass=True)  # the trace records; the config chooses
+    assert len(trace.values) > 0 and not any(trace.one_pass)
+    assert trace.values == reference.values
+    assert torch.equal(plan.adversary.vector(), plan_reference.adversary.vector())
+    assert "one_pass" not in default.to_dict()["planner"]
+    assert off.to_dict()["planner"]["one_pass"] is False
+
+
 def test_float_order_reads_differences_where_solved_by_hand():
     from experiments.float_order import Trace, first_above, relative_differences, solve_rows
 

@@ -1,6 +1,7 @@
 """Lines 9 and 10 of Algorithm 1: players, directions, diagnostics, and bad input."""
 
 import copy
+import dataclasses
 
 import pytest
 import torch
@@ -300,7 +301,8 @@ def test_one_backward_pass_gives_each_objectives_gradient(line, kind):
         assert split is None
         return
     assert split is not None  # the split is taken, not the per-objective fallback
-    reference = objectives_of(evaluate, program, halves=False)()
+    per_objective = dataclasses.replace(program, one_pass=False)
+    reference = objectives_of(evaluate, per_objective)()
     for pl in players:
         params = list(pl.policy.parameters())
         for base in ("J_r", "J_u"):

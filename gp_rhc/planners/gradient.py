@@ -137,7 +137,7 @@ class GradientPlayPlanner:
         if self.tie_tol:
             diagnostics.update(self.tie_break(program9, hm, policy, opponent, start, budget))
         diagnostics["line9_zero_gap"] = self.zero_gap(program9, hm, policy, opponent)
-        program10 = line10(problem.weight, problem.b, v.objective, c.eta_mode)
+        program10 = line10(problem.weight, problem.b, v.objective, c.eta_mode, one_pass=c.one_pass)
         r10 = solve(program10, hm, policy, adversary, self.etas["line10"], **budget)
         diagnostics.update(line10_iters=r10.iterations, line10_L=r10.objective)
         if hm.model is not problem.model:
@@ -160,6 +160,7 @@ class GradientPlayPlanner:
             self.config.eta_mode,
             v.line9_eta_sense,
             v.line9_adversary,
+            self.config.one_pass,
         )
         return program, adversary if v.line9_adversary else self.no_adversary
 
