@@ -12,7 +12,25 @@ from experiments.pendulum_paper_code.to_target import (
     first_at_target,
     published_rows,
     ready_seconds,
+    success_count,
 )
+
+
+def test_the_success_count_and_its_interval_where_solved_by_hand():
+    """Clopper-Pearson at its closed forms: with no success in n the upper end is
+    1 - 0.025^(1/n) (P(0 of n) = (1 - p)^n = 0.025), with n of n the lower end is
+    0.025^(1/n); and k of n is 1 - (n - k of n) mirrored."""
+    miss, hit = {"transitions": None}, {"transitions": 2000}
+    assert success_count([miss] * 5) == (0, 5, 0.0, pytest.approx(1 - 0.025 ** (1 / 5)))
+    assert success_count([hit] * 4) == (4, 4, pytest.approx(0.025 ** (1 / 4)), 1.0)
+    k, n, low, high = success_count([hit, miss, miss, miss, miss, miss, miss, miss, miss])
+    _, _, low_m, high_m = success_count([miss] + [hit] * 8)
+    assert (
+        (k, n) == (1, 9) and low == pytest.approx(1 - high_m) and high == pytest.approx(1 - low_m)
+    )
+    assert 0 < low < 1 / 9 < high < 1
+    with pytest.raises(ValueError, match="no runs"):
+        success_count([])
 
 
 def test_the_rolling_mean_meets_the_target_where_solved_by_hand():

@@ -16,6 +16,10 @@ logged cost <= 60 (the budget), in the published code's units.
   (``ready_seconds``: from the run's start, the warm-up's first plan and every
   episode's evaluation by the ledger included). A run that never meets it reads "not
   reached", with the transitions and seconds it did run.
+- **The count**: how many of our runs reach the target, with a two-sided 95% interval of
+  the rate (Clopper-Pearson), and whether more than half do (the issue's target is the
+  median run). Runs of one config and code are independent draws of it (a run's outcome
+  is one draw of the code's float order too: ``experiments/float_order.py``).
 
 Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--window N]
 [--starts N]`` (the published rows alone without folders; a few seconds a run).
@@ -30,6 +34,7 @@ from pathlib import Path
 import torch
 
 from gp_rhc.audit import ledger_episodes
+from gp_rhc.calibration import clopper_pearson_upper
 from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 
@@ -142,6 +147,17 @@ def our_row(folder: Path, starts: int) -> dict:
     }
 
 
+def success_count(rows: list[dict], confidence: float = 0.95) -> tuple[int, int, float, float]:
+    """(k, n, low, high): k of the n rows reach the target, and a two-sided
+    ``confidence`` interval [low, high] of the rate (Clopper-Pearson, each side at
+    (1 - confidence) / 2; low = 0 where k = 0, high = 1 where k = n)."""
+    n, k = len(rows), sum(row["transitions"] is not None for row in rows)
+    if n == 0:
+        raise ValueError("no runs to count: give at least one results folder")
+    side = 1 - (1 - confidence) / 2
+    return k, n, 1 - clopper_pearson_upper(n - k, n, side), clopper_pearson_upper(k, n, side)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="*", type=Path)
@@ -156,7 +172,8 @@ def main() -> None:
         if not (folder / "episodes.csv").is_file():
             parser.error(f"{folder} is not a results folder with episodes: no episodes.csv")
     torch.set_num_threads(1)
-    rows = published_rows(args.window) + [our_row(f, args.starts) for f in args.folders]
+    ours = [our_row(f, args.starts) for f in args.folders]
+    rows = published_rows(args.window) + ours
     print(f"Target: logged reward >= {TARGET_REWARD:g} with cost <= {TARGET_COST:g}")
     print(f"(published: rolling mean of {args.window} episodes; ours: mean over each played")
     print(f"pair's {args.starts} starts)\n")
@@ -167,6 +184,11 @@ def main() -> None:
         secs = row["seconds"]
         secs = "-" if secs is None else secs if isinstance(secs, str) else f"{secs:.0f} s"
         print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} |")
+    if ours:
+        k, n, low, high = success_count(ours)
+        median = "yes" if 2 * k > n else "no"
+        print(f"\nours: {k} of {n} runs reach the target; the rate's 95% interval")
+        print(f"[{low:.2f}, {high:.2f}] (Clopper-Pearson); the median run reaches it: {median}")
 
 
 if __name__ == "__main__":
