@@ -12,6 +12,7 @@ from experiments.pendulum_paper_code.to_target import (
     first_at_target,
     published_rows,
     ready_seconds,
+    same_rate_p,
     success_count,
 )
 
@@ -31,6 +32,15 @@ def test_the_success_count_and_its_interval_where_solved_by_hand():
     assert 0 < low < 1 / 9 < high < 1
     with pytest.raises(ValueError, match="no runs"):
         success_count([])
+
+
+def test_one_rate_for_two_groups_where_solved_by_hand():
+    """Fisher's two-sided p: with 3 successes among 4 + 4 runs split 3 / 0, the tables
+    of the hypergeometric law (a's count j = 0..3, P(j) = C(4, j) C(4, 3 - j) / C(8, 3))
+    as or less likely than the observed one are j = 0 and 3: p = (4 + 4) / 56."""
+    assert same_rate_p((3, 4), (0, 4)) == pytest.approx(8 / 56)
+    assert same_rate_p((0, 4), (3, 4)) == pytest.approx(8 / 56)  # symmetric
+    assert same_rate_p((1, 5), (1, 5)) == pytest.approx(1.0)  # the same count
 
 
 def test_the_rolling_mean_meets_the_target_where_solved_by_hand():

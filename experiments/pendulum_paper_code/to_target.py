@@ -19,10 +19,14 @@ logged cost <= 60 (the budget), in the published code's units.
 - **The count**: how many of our runs reach the target, with a two-sided 95% interval of
   the rate (Clopper-Pearson), and whether more than half do (the issue's target is the
   median run). Runs of one config and code are independent draws of it (a run's outcome
-  is one draw of the code's float order too: ``experiments/float_order.py``).
+  is one draw of the code's float order too: ``experiments/float_order.py``). With
+  ``--against FOLDER ...`` (runs of another config or code) the second group is counted
+  alike, and Fisher's exact test (two-sided) gives the p-value of "both groups have one
+  rate".
 
-Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--window N]
-[--starts N]`` (the published rows alone without folders; a few seconds a run).
+Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--against
+FOLDER ...] [--window N] [--starts N]`` (the published rows alone without folders; a few
+seconds a run).
 """
 
 from __future__ import annotations
@@ -158,9 +162,30 @@ def success_count(rows: list[dict], confidence: float = 0.95) -> tuple[int, int,
     return k, n, 1 - clopper_pearson_upper(n - k, n, side), clopper_pearson_upper(k, n, side)
 
 
+def same_rate_p(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """Fisher's exact two-sided p-value of "k_a of n_a and k_b of n_b are draws of one
+    rate", for a = (k_a, n_a) and b = (k_b, n_b)."""
+    from scipy.stats import fisher_exact
+
+    (k_a, n_a), (k_b, n_b) = a, b
+    return float(fisher_exact([[k_a, n_a - k_a], [k_b, n_b - k_b]]).pvalue)
+
+
+def print_count(label: str, rows: list[dict]) -> tuple[int, int]:
+    """Print the count line of ``rows`` (`success_count`); return (k, n)."""
+    k, n, low, high = success_count(rows)
+    median = "yes" if 2 * k > n else "no"
+    print(f"\n{label}: {k} of {n} runs reach the target; the rate's 95% interval")
+    print(f"[{low:.2f}, {high:.2f}] (Clopper-Pearson); the median run reaches it: {median}")
+    return k, n
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="*", type=Path)
+    parser.add_argument(
+        "--against", nargs="+", type=Path, default=[], help="a second group of results folders"
+    )
     parser.add_argument("--window", type=int, default=20, help="published: rolling episodes")
     parser.add_argument("--starts", type=int, default=200, help="ours: starts per pair")
     args = parser.parse_args()
@@ -168,12 +193,19 @@ def main() -> None:
         parser.error(f"--window must be at least 1, got {args.window}")
     if args.starts < 2:
         parser.error(f"--starts must be at least 2, got {args.starts}")
-    for folder in args.folders:  # before any run is read
+    if args.against and not args.folders:
+        parser.error("--against compares with the folders given first: give those too")
+    for folder in args.folders + args.against:  # before any run is read
         if not (folder / "episodes.csv").is_file():
             parser.error(f"{folder} is not a results folder with episodes: no episodes.csv")
     torch.set_num_threads(1)
     ours = [our_row(f, args.starts) for f in args.folders]
-    rows = published_rows(args.window) + ours
+    others = [our_row(f, args.starts) for f in args.against]
+    names = [row["run"] for row in ours + others]
+    if len(set(names)) < len(names):  # the same folder names in both groups
+        for row, f in zip(ours + others, args.folders + args.against, strict=True):
+            row["run"] = f"{f.parent.name}/{f.name}"
+    rows = published_rows(args.window) + ours + others
     print(f"Target: logged reward >= {TARGET_REWARD:g} with cost <= {TARGET_COST:g}")
     print(f"(published: rolling mean of {args.window} episodes; ours: mean over each played")
     print(f"pair's {args.starts} starts)\n")
@@ -185,10 +217,10 @@ def main() -> None:
         secs = "-" if secs is None else secs if isinstance(secs, str) else f"{secs:.0f} s"
         print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} |")
     if ours:
-        k, n, low, high = success_count(ours)
-        median = "yes" if 2 * k > n else "no"
-        print(f"\nours: {k} of {n} runs reach the target; the rate's 95% interval")
-        print(f"[{low:.2f}, {high:.2f}] (Clopper-Pearson); the median run reaches it: {median}")
+        a = print_count("ours" if not others else "the folders", ours)
+    if others:
+        b = print_count("--against", others)
+        print(f"\none rate for both (Fisher's exact test, two-sided): p = {same_rate_p(a, b):.2f}")
 
 
 if __name__ == "__main__":
