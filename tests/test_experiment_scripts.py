@@ -636,6 +636,26 @@ def test_the_paper_code_scripts_refuse_a_checkpoint_of_another_config(tmp_path):
     assert "checkpoint" in done.stderr
 
 
+def test_replan_fresh_agent_is_a_runs_first_agent_and_plan(tmp_path):
+    """``replan.py --fresh-agent`` on a finished tiny run: the agent becomes the one a
+    run of that seed starts from (``make_algorithm``'s first draw), not the checkpoint's,
+    and the planner's next plan is a first plan."""
+    from experiments.pendulum_paper_code.replan import fresh_agent
+    from gp_rhc.algorithms.rhc_ucrl import make_algorithm
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import load_ended_run, run
+
+    run(load_config("tests/fixtures/tiny.toml"), tmp_path / "run")
+    algo, cfg = load_ended_run(tmp_path / "run")
+    played = algo.policy.vector().clone()
+    assert algo.planner.plans > 0
+    fresh_agent(algo, cfg, 7)
+    first = make_algorithm(algo.task, cfg, cfg.b, torch.Generator().manual_seed(7)).policy
+    assert torch.equal(algo.policy.vector(), first.vector())
+    assert not torch.equal(algo.policy.vector(), played)
+    assert algo.planner.plans == 0
+
+
 def test_float_order_changes_the_gradient_path_and_nothing_else():
     """The two plans of ``float_order.py`` differ only by gradient play's path: the same
     path twice gives the same trace to the bit (every draw seeded as in a run), the one-

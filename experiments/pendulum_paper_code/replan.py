@@ -8,8 +8,14 @@ replayed on the true f from the same ``--starts`` starts as ``over_starts.py`` d
 mean logged reward and cost and the share of starts at the target. Two option sets on
 the same checkpoint compare planners on the same data, without a whole run each.
 
+With ``--fresh-agent`` the plan starts from a newly drawn agent (as a run's initial one,
+from a generator seeded by ``--seed``) instead of the checkpoint's, and runs the
+planner's ``first_rounds``, as a run's first plan does: whether a plan on the same data
+but not warm-started from the run's agent finds what the run did not.
+
 Run: ``python experiments/pendulum_paper_code/replan.py FOLDER [--set KEY=VALUE ...]
-[--starts N] [--seed S]`` (one plan: about 5 minutes at n = 2,000 on one core).
+[--fresh-agent] [--starts N] [--seed S]`` (one plan: about 5 minutes at n = 2,000 on one
+core, about 15 with ``--fresh-agent`` and 175 first rounds).
 """
 
 from __future__ import annotations
@@ -20,9 +26,15 @@ import time
 from pathlib import Path
 
 import torch
-from over_starts import at_target  # the script beside this one
 
+from gp_rhc.algorithms.rhc_ucrl import INIT_SCALE
+from gp_rhc.policies import agent_policy
 from gp_rhc.runner import load_ended_run
+
+try:  # run as a script, this folder is on the path
+    from over_starts import at_target
+except ImportError:  # imported as experiments.pendulum_paper_code.replan
+    from experiments.pendulum_paper_code.over_starts import at_target
 
 
 def option(text: str) -> tuple[str, object]:
@@ -46,15 +58,28 @@ def read(task, policy, adversary, starts: int, seed: int = 11) -> str:
     return f"{float(reward.mean()):.0f} / {float(cost.mean()):.0f} ({share:.2f})"
 
 
+def fresh_agent(algo, cfg, seed: int) -> None:
+    """Put a newly drawn agent in ``algo`` (drawn as ``make_algorithm`` draws a run's
+    first one, from a generator seeded by ``seed``) and make its planner's next plan a
+    first plan (``plans = 0``: the evolution planner then runs ``first_rounds``), in place."""
+    fresh = agent_policy(algo.task, cfg.planner.policy)
+    fresh.randomize(torch.Generator().manual_seed(seed), INIT_SCALE)
+    algo.policy.load_state_dict(fresh.state_dict())
+    algo.planner.plans = 0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("folder", type=Path)
     parser.add_argument("--set", type=option, action="append", default=[], dest="options")
     parser.add_argument("--starts", type=int, default=200)
     parser.add_argument("--seed", type=int, default=123, help="the plan's generator seed")
+    parser.add_argument(
+        "--fresh-agent", action="store_true", help="plan from a new agent, first_rounds rounds"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    algo = load_ended_run(args.folder)[0]  # checked against the folder's config.json
+    algo, cfg = load_ended_run(args.folder)  # checked against the folder's config.json
     planner, options = algo.planner, dict(args.options)
     for key in ("fresh_noise", "keep_best", "eta_floor"):  # checkpoints from before them
         if not hasattr(planner, key):
@@ -67,6 +92,9 @@ def main() -> None:
         setattr(planner, key, value)
     print(f"{args.folder.name}, options {options}")
     print(f"  before: {read(algo.task, algo.policy, algo.adversary, args.starts)}")
+    if args.fresh_agent:
+        fresh_agent(algo, cfg, args.seed)
+        print(f"  a fresh agent (seed {args.seed}), {getattr(planner, 'first_rounds', '-')} rounds")
     t0 = time.perf_counter()
     result = algo.plan(torch.Generator().manual_seed(args.seed))
     seconds = time.perf_counter() - t0
