@@ -656,6 +656,26 @@ def test_replan_fresh_agent_is_a_runs_first_agent_and_plan(tmp_path):
     assert algo.planner.plans == 0
 
 
+def test_line9_values_are_each_plans_in_order(tmp_path):
+    """A tiny run with a warm-up makes 1 + 3 plans: the warm-up's (pair 1, read from
+    episode 1's record file) and one after each episode (the ledger's rows, read here
+    from episodes.csv by csv); without a warm-up pair 1 is not planned and is left out."""
+    import json
+
+    from experiments.pendulum_paper_code.over_starts import line9_values
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    for warmup in (1, 0):
+        out = tmp_path / f"w{warmup}"
+        run(load_config("tests/fixtures/tiny.toml", warmup_episodes=warmup), out)
+        with (out / "episodes.csv").open() as fh:
+            after = [float(row["line9_L"]) for row in csv.DictReader(fh)]
+        record = json.loads((out / "played" / "episode_0001.json").read_text())
+        first = [record["diagnostics"]["line9_L"]] if warmup else []
+        assert len(after) == 3 and line9_values(out) == first + after
+
+
 def test_float_order_changes_the_gradient_path_and_nothing_else():
     """The two plans of ``float_order.py`` differ only by gradient play's path: the same
     path twice gives the same trace to the bit (every draw seeded as in a run), the one-

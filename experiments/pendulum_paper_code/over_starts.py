@@ -17,6 +17,11 @@ and the share of starts where the two agree on reaching the target. Where they a
 pair that misses the target misses it on the model too: line 9 did not find a better
 agent, the data did not mislead it.
 
+A third table gives line 9's own value L^(o) = J_r^(o) - lam [b - J_u^(o)]_+ at each plan
+(`line9_values`): on the paper-code Pendulum J_r <= H = 200, so L > 0 says the planned
+agent's optimistic utility is within 200 / lam of b, and L far below 0 that line 9 found
+no agent near feasible even on the optimistic model.
+
 Run: ``python experiments/pendulum_paper_code/over_starts.py FOLDER [FOLDER ...]
 [--starts N]`` (N = 200 by default; a few seconds a run).
 """
@@ -70,6 +75,18 @@ def model_against_truth(algo, starts: int, seed: int = 11) -> dict:
         row |= {f"{name}_reward": float(reward.mean()), f"{name}_cost": float(cost.mean())}
         hits.append(hit)
     return row | {"agree": float((hits[0] == hits[1]).double().mean())}
+
+
+def line9_values(folder: Path) -> list[float]:
+    """Line 9's value L^(o) (``line9_L``) of each plan of the run in ``folder``, in order:
+    the plan of pair 1 (the warm-up's, from episode 1's record; left out without a
+    warm-up, whose pair 1 is not planned), then the plan after each episode (the ledger's
+    rows: row t holds the plan of pair t + 1)."""
+    cfg = read_run_config(folder)
+    rows = ledger_episodes(folder)
+    records = read_records(folder, min(1, len(rows)), config_hash(cfg.to_dict()))
+    first = [records[0].diagnostics["line9_L"]] if records and cfg.warmup_episodes else []
+    return [float(v) for v in first] + [float(rows[t]["line9_L"]) for t in sorted(rows)]
 
 
 def over_starts(
@@ -140,6 +157,11 @@ def main() -> None:
                 f"| {folder.name} | {m['true_reward']:.0f} / {m['true_cost']:.0f} | "
                 f"{m['model_reward']:.0f} / {m['model_cost']:.0f} | {m['agree']:.2f} |"
             )
+    print("\n| run | line 9's L at each plan (pair 1, 2, ...) |")
+    print("|---|---|")
+    for folder in args.folders:
+        values = ", ".join(f"{v:.0f}" for v in line9_values(folder))
+        print(f"| {folder.name} | {values} |")
 
 
 if __name__ == "__main__":
