@@ -34,15 +34,20 @@ class AngleEmbedding(gpytorch.kernels.Kernel):
         position, the other inputs are kept (one cos, one sin and one gather for all
         columns: a planning rollout embeds its queries at every step)."""
         d = x.shape[-1]
-        if self.__dict__.get("_order_d") != d:  # the gather's order for d inputs
+        # (d, the angles' index, the gather's order), built for d inputs; one entry, so
+        # that an embedding pickled before a part of it existed (a checkpoint of older
+        # code, whose cache held only the order) builds it all again
+        gather = self.__dict__.get("_gather")
+        if gather is None or gather[0] != d:
             A, order = len(self.angles), []
             for k in range(d):
                 j = self.angles.index(k) if k in self.angles else None
                 order += [k] if j is None else [d + j, d + A + j]
             index = torch.tensor(self.angles, dtype=torch.long)
-            self.__dict__.update(_order_d=d, _order=torch.tensor(order), _angle_index=index)
-        angles = x[..., self._angle_index]
-        return torch.cat([x, torch.cos(angles), torch.sin(angles)], -1)[..., self._order]
+            gather = self.__dict__["_gather"] = (d, index, torch.tensor(order))
+        _, index, order = gather
+        angles = x[..., index]
+        return torch.cat([x, torch.cos(angles), torch.sin(angles)], -1)[..., order]
 
     def forward(self, x1, x2, diag: bool = False, **params):
         return self.base.forward(self.embed(x1), self.embed(x2), diag=diag, **params)

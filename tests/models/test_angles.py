@@ -160,3 +160,24 @@ def test_the_embedding_puts_cos_and_sin_at_each_angles_place():
     )
     assert torch.equal(emb.embed(x), want)
     assert torch.equal(emb.embed(x[0, :, :4]), want[0, :, :6])  # another width: a new order
+
+
+def test_an_embedding_pickled_by_older_code_embeds_as_a_new_one():
+    """A checkpoint written before the angles' index joined the embedding's cache holds
+    an embedding whose cache is the gather's order alone (``_order_d``, ``_order``):
+    loaded by today's code it must embed as a new embedding does, not fail on the part
+    its cache lacks (as replanning a run of 2026-12-23 did)."""
+    import pickle
+
+    import gpytorch
+
+    from gp_rhc.models.kernels import AngleEmbedding
+
+    new = AngleEmbedding(gpytorch.kernels.RBFKernel(ard_num_dims=6), angles=(0, 2))
+    x = torch.randn(4, 4, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    old = pickle.loads(pickle.dumps(AngleEmbedding(new.base, angles=(0, 2))))
+    for key in list(old.__dict__):
+        if key.startswith("_gather"):
+            del old.__dict__[key]
+    old.__dict__.update(_order_d=4, _order=torch.tensor([4, 6, 1, 5, 7, 3]))  # older cache
+    assert torch.equal(old.embed(x), new.embed(x))
