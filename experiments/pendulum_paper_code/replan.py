@@ -27,8 +27,7 @@ from pathlib import Path
 
 import torch
 
-from gp_rhc.algorithms.rhc_ucrl import INIT_SCALE
-from gp_rhc.policies import agent_policy
+from gp_rhc.algorithms.rhc_ucrl import initial_agent
 from gp_rhc.runner import load_ended_run
 
 try:  # run as a script, this folder is on the path
@@ -62,8 +61,7 @@ def fresh_agent(algo, cfg, seed: int) -> None:
     """Put a newly drawn agent in ``algo`` (drawn as ``make_algorithm`` draws a run's
     first one, from a generator seeded by ``seed``) and make its planner's next plan a
     first plan (``plans = 0``: the evolution planner then runs ``first_rounds``), in place."""
-    fresh = agent_policy(algo.task, cfg.planner.policy)
-    fresh.randomize(torch.Generator().manual_seed(seed), INIT_SCALE)
+    fresh = initial_agent(algo.task, cfg, torch.Generator().manual_seed(seed))
     algo.policy.load_state_dict(fresh.state_dict())
     algo.planner.plans = 0
 

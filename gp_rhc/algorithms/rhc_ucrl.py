@@ -129,6 +129,12 @@ def penalty_weight(cfg) -> float:
     return cfg.lam if cfg.lam_kappa is None else lam_schedule(cfg.episodes, cfg.lam_kappa)
 
 
+def initial_agent(task: Task, cfg, generator: torch.Generator):
+    """pi_1's small random initial parameters, in the class ``cfg.planner.policy``: the
+    first draw of a run's ``generator`` (``make_algorithm``)."""
+    return agent_policy(task, cfg.planner.policy).randomize(generator, INIT_SCALE)
+
+
 def make_algorithm(task: Task, cfg, b: float, generator: torch.Generator | None = None) -> RHCUCRL:
     """The algorithm ``cfg.algorithm`` of a run config, its parts built from the registries.
 
@@ -136,7 +142,7 @@ def make_algorithm(task: Task, cfg, b: float, generator: torch.Generator | None 
     from ``generator`` (by default one seeded by ``cfg.seed``).
     """
     gen = generator or torch.Generator().manual_seed(cfg.seed)
-    policy = agent_policy(task, cfg.planner.policy).randomize(gen, INIT_SCALE)
+    policy = initial_agent(task, cfg, gen)
     adversary = adversary_policy(task).randomize(gen, INIT_SCALE)
     return RHCUCRL(
         task,
