@@ -734,3 +734,50 @@ def test_float_order_reads_differences_where_solved_by_hand():
         (0, 2, 0.0, 0.25, 0.25),
         (1, 1, 0.2, 0.2, 0.2),
     ]
+
+
+def test_model_credit_scores_a_model_that_is_f_as_f():
+    """``model_credit.py``'s mean-model transition, on a stand-in model whose mean is the
+    true difference f(s, a, abar) - s, scores an agent exactly as the true f does; on one
+    whose mean is 0 (the state never moves) it does not."""
+    from experiments.pendulum_paper_code.model_credit import mean_step_of, scored, true_step_of
+    from gp_rhc.algorithms.rhc_ucrl import initial_agent
+    from gp_rhc.config import load_config
+    from gp_rhc.envs import make
+
+    cfg = load_config("experiments/pendulum_paper_code/observation_fresh_floor.toml")
+    task = make("pendulum_observation", horizon=30, smooth_cost=True)
+
+    class Stand:
+        input_dim, output_dim = 7, 4
+
+        def __init__(self, exact: bool):
+            self.exact = exact
+
+        def predict(self, z):
+            s, a, abar = z[..., :4], z[..., 4:5], z[..., 5:]
+            mu = task.f(s, a, abar) - s if self.exact else torch.zeros_like(s)
+            return mu, torch.zeros_like(s)
+
+    theta = initial_agent(task, cfg, torch.Generator().manual_seed(3)).vector() * 30
+    on_f = scored(task, cfg, theta, true_step_of(task), 16)
+    assert scored(task, cfg, theta, mean_step_of(task, Stand(True)), 16) == pytest.approx(on_f)
+    assert scored(task, cfg, theta, mean_step_of(task, Stand(False)), 16) != pytest.approx(on_f)
+
+
+def test_model_credit_searches_from_a_runs_first_agent():
+    """``es_from_scratch`` starts where a run of that seed starts (``make_algorithm``'s
+    first draw): with no rounds it returns that agent, whatever the model."""
+    from experiments.pendulum_paper_code.model_credit import es_from_scratch, true_step_of
+    from gp_rhc.algorithms.rhc_ucrl import make_algorithm
+    from gp_rhc.config import load_config
+    from gp_rhc.envs import make
+
+    cfg = load_config("experiments/pendulum_paper_code/observation_fresh_floor.toml")
+    task = make(cfg.task, **cfg.task_options)
+    algo = make_algorithm(task, cfg, cfg.b, torch.Generator().manual_seed(5))
+    algo.planner.first_rounds = algo.planner.rounds = 0
+    theta = es_from_scratch(algo, cfg, true_step_of(algo.task), 5)
+    assert torch.equal(theta, algo.policy.vector().to(theta.dtype))
+    other = es_from_scratch(algo, cfg, true_step_of(algo.task), 6)
+    assert not torch.equal(theta, other)

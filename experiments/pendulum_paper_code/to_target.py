@@ -152,14 +152,20 @@ def our_row(folder: Path, starts: int) -> dict:
 
 
 def success_count(rows: list[dict], confidence: float = 0.95) -> tuple[int, int, float, float]:
-    """(k, n, low, high): k of the n rows reach the target, and a two-sided
-    ``confidence`` interval [low, high] of the rate (Clopper-Pearson, each side at
-    (1 - confidence) / 2; low = 0 where k = 0, high = 1 where k = n)."""
+    """(k, n, low, high): k of the n rows reach the target, and the rate's
+    ``confidence`` interval [low, high] (`rate_interval`)."""
     n, k = len(rows), sum(row["transitions"] is not None for row in rows)
     if n == 0:
         raise ValueError("no runs to count: give at least one results folder")
+    return k, n, *rate_interval(k, n, confidence)
+
+
+def rate_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The two-sided ``confidence`` interval (low, high) of a rate seen k times in n
+    (Clopper-Pearson, each side at (1 - confidence) / 2; low = 0 where k = 0, high = 1
+    where k = n)."""
     side = 1 - (1 - confidence) / 2
-    return k, n, 1 - clopper_pearson_upper(n - k, n, side), clopper_pearson_upper(k, n, side)
+    return 1 - clopper_pearson_upper(n - k, n, side), clopper_pearson_upper(k, n, side)
 
 
 def same_rate_p(a: tuple[int, int], b: tuple[int, int]) -> float:
