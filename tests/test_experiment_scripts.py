@@ -781,3 +781,33 @@ def test_model_credit_searches_from_a_runs_first_agent():
     assert torch.equal(theta, algo.policy.vector().to(theta.dtype))
     other = es_from_scratch(algo, cfg, true_step_of(algo.task), 6)
     assert not torch.equal(theta, other)
+
+
+def test_held_out_nlpd_is_the_gaussian_log_density():
+    """``held_out_kernel.nlpd`` is minus the mean of torch's Normal log density."""
+    from experiments.held_out_kernel import nlpd
+
+    g = torch.Generator().manual_seed(0)
+    mean, y = torch.randn(20, 3, generator=g), torch.randn(20, 3, generator=g)
+    variance = torch.rand(20, 3, generator=g) + 0.1
+    reference = -torch.distributions.Normal(mean, variance.sqrt()).log_prob(y).mean()
+    assert nlpd(mean, variance, y) == pytest.approx(float(reference), rel=1e-12)
+
+
+def test_held_out_scores_prefer_the_lengthscale_of_a_smooth_function():
+    """On a planted smooth function (sin(z_0 / 2) on [-3, 3]^2) a lengthscale of 2 scores
+    a lower held-out NLPD and RMSE than one of 0.05, which cannot reach between points;
+    the GP is conditioned on the other rows only."""
+    from experiments.held_out_kernel import held_out_scores
+    from gp_rhc.models.exact import ExactGPModel
+
+    g = torch.Generator().manual_seed(1)
+    Z = 6 * torch.rand(200, 2, generator=g, dtype=torch.float64) - 3
+    Y = torch.sin(Z[:, :1] / 2)
+    test = torch.zeros(200, dtype=torch.bool)
+    test[150:] = True
+    rows = held_out_scores(
+        lambda l, o: ExactGPModel(2, 1, "rbf", l, o, 1e-4), Z, Y, test, [(0.05, 1.0), (2.0, 1.0)]
+    )
+    short, long = rows
+    assert long["nlpd"] < short["nlpd"] and long["rmse"][0] < 0.01 < short["rmse"][0]
