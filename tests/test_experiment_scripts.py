@@ -811,3 +811,25 @@ def test_held_out_scores_prefer_the_lengthscale_of_a_smooth_function():
     )
     short, long = rows
     assert long["nlpd"] < short["nlpd"] and long["rmse"][0] < 0.01 < short["rmse"][0]
+
+
+def test_model_credit_kernel_file_reconditions_the_runs_data(tmp_path):
+    """``--kernel``'s table replaces only the keys it names: on a finished tiny run the
+    GP of a table with lengthscale 2 holds the run's data, predicts as a GP of that
+    lengthscale built here on them, and keeps the run's own outputscale and noise."""
+    from experiments.pendulum_paper_code.model_credit import data_model
+    from gp_rhc.config import load_config
+    from gp_rhc.models.exact import ExactGPModel
+    from gp_rhc.runner import load_ended_run, run
+
+    run(load_config("tests/fixtures/tiny.toml"), tmp_path / "run")
+    algo, cfg = load_ended_run(tmp_path / "run")
+    assert data_model(algo, cfg, None) is algo.model
+    model = data_model(algo, cfg, {"lengthscale": 2.0})
+    m = cfg.model
+    reference = ExactGPModel(algo.task.input_dim, algo.task.state_dim, m.kernel, 2.0, 1.0, 1e-4)
+    reference.set_data(algo.model.Z, algo.model.Y)
+    z = algo.model.Z[:5] + 0.1
+    assert torch.equal(model.Z, algo.model.Z)
+    assert torch.allclose(model.predict(z)[0], reference.predict(z)[0], rtol=1e-10, atol=1e-12)
+    assert not torch.allclose(model.predict(z)[0], algo.model.predict(z)[0], atol=1e-6)

@@ -16,6 +16,10 @@ does; ``first_rounds`` rounds), from an agent drawn as a run's first one. Three 
 3. ``--model-draws`` searches on each run's GP mean (no hallucination), each scored on the
    true f and on that mean: does ES find on the model what it finds on f?
 
+With ``--kernel FILE`` (a TOML file with a ``[model]`` table, e.g. one printed by
+``experiments/held_out_kernel.py``) each run's data are conditioned on under that kernel
+instead of the run's own: would another kernel have credited the swing-up on the same data?
+
 Scores are the published code's units over ``--starts`` held-out starts (mean logged
 reward / cost, and the share of starts at the target: logged reward >= -100, cost <= 60).
 The mean is the exact posterior mean over all n points; its variance, unused, is a
@@ -23,8 +27,8 @@ The mean is the exact posterior mean over all n points; its variance, unused, is
 (the centre, not a best response); the runs' kernels as configured; few draws.
 
 Run: ``python experiments/pendulum_paper_code/model_credit.py FOLDER [FOLDER ...]
-[--draws K] [--model-draws M] [--starts N]`` (on one core about 30 s a draw on the true
-f and 3-8 minutes a draw on a GP mean at n = 2,000).
+[--draws K] [--model-draws M] [--starts N] [--kernel FILE]`` (on one core about 30 s a
+draw on the true f and 3-8 minutes a draw on a GP mean at n = 2,000).
 """
 
 from __future__ import annotations
@@ -37,8 +41,10 @@ from pathlib import Path
 import torch
 
 from gp_rhc.algorithms.rhc_ucrl import initial_agent
+from gp_rhc.config import read_toml, with_model
 from gp_rhc.evolution import ESAscent, rectified_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
+from gp_rhc.models.base import build_model
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.policies import adversary_policy
 from gp_rhc.runner import load_ended_run
@@ -99,6 +105,17 @@ def cell(score: tuple) -> str:
     return f"{score[0]:.0f} / {score[1]:.0f} ({score[2]:.2f})"
 
 
+def data_model(run, cfg, kernel: dict | None):
+    """The run's final GP, or (``kernel``: a ``[model]`` table, its keys over the run's
+    own) a GP of that kernel on the same data."""
+    if kernel is None:
+        return run.model
+    table = cfg.to_dict()["model"] | kernel
+    model = build_model(run.task, with_model(cfg, table).model, cfg.seed)
+    model.set_data(run.model.Z, run.model.Y)
+    return model
+
+
 def at_goal(score: tuple) -> bool:
     """Whether a score's mean logged reward and cost meet the target."""
     return score[0] >= TARGET_REWARD and score[1] <= TARGET_COST
@@ -110,9 +127,15 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=8, help="ES searches on the true f")
     parser.add_argument("--model-draws", type=int, default=1, help="ES searches per GP mean")
     parser.add_argument("--starts", type=int, default=64)
+    parser.add_argument("--kernel", type=Path, help="a TOML file with a [model] table")
     args = parser.parse_args()
     if args.draws < 1 or args.model_draws < 0 or args.starts < 1:
         parser.error("--draws and --starts take at least 1, --model-draws at least 0")
+    kernel = None
+    if args.kernel is not None:
+        kernel = read_toml(args.kernel, "kernel file").get("model")
+        if kernel is None:
+            parser.error(f"--kernel {args.kernel}: no [model] table")
     torch.set_num_threads(1)
     runs = [load_ended_run(folder) for folder in args.folders]  # all checked first
     (algo, cfg), settings = runs[0], {(c.task, str(c.task_options)) for _, c in runs}
@@ -137,7 +160,8 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for folder, (run, run_cfg) in zip(args.folders, runs, strict=True):
-        mean = mean_step_of(task, SubsetPosterior(run.model, 64))
+        model = data_model(run, run_cfg, kernel)
+        mean = mean_step_of(task, SubsetPosterior(model, 64))
         credit = [cell(scored(task, cfg, best, step, args.starts)) for step in (f, mean)]
         if not args.model_draws:
             print("| " + " | ".join([folder.name, *credit, "-", "-", "-", "-"]) + " |")
