@@ -90,12 +90,9 @@ def main(argv: list[str] | None = None) -> None:
     algo, cfg = load_ended_run(args.folder)
     Z, Y = algo.model.Z, algo.model.Y
     n = len(Z)
+    order = torch.randperm(n, generator=torch.Generator().manual_seed(args.seed))
     test = torch.zeros(n, dtype=torch.bool)
-    test[
-        torch.randperm(n, generator=torch.Generator().manual_seed(args.seed))[
-            : round(args.test_share * n)
-        ]
-    ] = True
+    test[order[: round(args.test_share * n)]] = True
     family = cfg.to_dict()["model"]
 
     def model_of(lengthscale: float, outputscale: float):

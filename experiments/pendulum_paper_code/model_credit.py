@@ -46,14 +46,14 @@ from gp_rhc.evolution import ESAscent, rectified_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel, rollout_path, true_step
 from gp_rhc.models.base import build_model
 from gp_rhc.models.planning import SubsetPosterior
-from gp_rhc.policies import adversary_policy
+from gp_rhc.policies import adversary_policy, agent_policy
 from gp_rhc.runner import load_ended_run
 
 try:  # run as a script, this folder is on the path
-    from over_starts import TARGET_COST, TARGET_REWARD, at_target
+    from over_starts import at_target, meets_target
     from to_target import rate_interval
 except ImportError:  # imported as experiments.pendulum_paper_code.model_credit
-    from experiments.pendulum_paper_code.over_starts import TARGET_COST, TARGET_REWARD, at_target
+    from experiments.pendulum_paper_code.over_starts import at_target, meets_target
     from experiments.pendulum_paper_code.to_target import rate_interval
 
 StepOf = Callable[[CommonNoise], Callable]  # common noise -> the transition on it
@@ -91,7 +91,7 @@ def es_from_scratch(algo, cfg, step_of: StepOf, seed: int) -> torch.Tensor:
 def scored(task, cfg, theta: torch.Tensor, step_of: StepOf, starts: int) -> tuple:
     """(mean logged reward, mean logged cost, share at the target) of the agent ``theta``
     against the centre adversary under ``step_of``, over ``starts`` held-out starts."""
-    policy, adversary = initial_agent(task, cfg, torch.Generator()), adversary_policy(task)
+    policy, adversary = agent_policy(task, cfg.planner.policy), adversary_policy(task)
     policy.set_vector(theta)
     noise = CommonNoise.draw(task, starts, torch.Generator().manual_seed(99))
     with torch.no_grad():
@@ -114,11 +114,6 @@ def data_model(run, cfg, kernel: dict | None):
     model = build_model(run.task, with_model(cfg, table).model, cfg.seed)
     model.set_data(run.model.Z, run.model.Y)
     return model
-
-
-def at_goal(score: tuple) -> bool:
-    """Whether a score's mean logged reward and cost meet the target."""
-    return score[0] >= TARGET_REWARD and score[1] <= TARGET_COST
 
 
 def main() -> None:
@@ -149,11 +144,11 @@ def main() -> None:
         theta = es_from_scratch(algo, cfg, f, seed)
         truth.append((theta, scored(task, cfg, theta, f, args.starts)))
         print(f"  true f, draw {seed}: {cell(truth[-1][1])}", flush=True)
-    k, n = sum(at_goal(score) for _, score in truth), len(truth)
+    k, n = sum(meets_target(*score[:2]) for _, score in truth), len(truth)
     low, high = rate_interval(k, n)
     seconds = time.perf_counter() - t0
     print(f"true f: {k} of {n} reach the target, 95% [{low:.2f}, {high:.2f}]; {seconds:.0f} s")
-    best = max(truth, key=lambda row: row[1][0])[0]  # by mean logged reward
+    best, best_on_f = max(truth, key=lambda row: row[1][0])  # by mean logged reward
     print(
         "\n| run | f's swing-up on f | on the run's GP mean | draw "
         "| ES on the GP mean: on f | on the mean | seconds |"
@@ -162,7 +157,7 @@ def main() -> None:
     for folder, (run, run_cfg) in zip(args.folders, runs, strict=True):
         model = data_model(run, run_cfg, kernel)
         mean = mean_step_of(task, SubsetPosterior(model, 64))
-        credit = [cell(scored(task, cfg, best, step, args.starts)) for step in (f, mean)]
+        credit = [cell(best_on_f), cell(scored(task, cfg, best, mean, args.starts))]
         if not args.model_draws:
             print("| " + " | ".join([folder.name, *credit, "-", "-", "-", "-"]) + " |")
         for seed in range(args.model_draws):

@@ -45,10 +45,16 @@ from gp_rhc.runner import load_ended_run
 TARGET_REWARD, TARGET_COST = -100.0, 60.0
 
 
+def meets_target(reward, cost):
+    """Whether a logged reward and cost (numbers, or tensors of one shape, elementwise)
+    meet the target: reward >= -100 and cost <= 60."""
+    return (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
+
+
 def at_target(task, traj) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The logged reward [n] and cost [n] of ``traj``'s episodes, and which meet the target."""
     reward, cost = task.logged_reward(traj), task.logged_cost(traj)
-    return reward, cost, (reward >= TARGET_REWARD) & (cost <= TARGET_COST)
+    return reward, cost, meets_target(reward, cost)
 
 
 def final_algorithm(folder: Path):

@@ -43,9 +43,14 @@ from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 
 try:  # run as a script, this folder is on the path
-    from over_starts import TARGET_COST, TARGET_REWARD, over_starts
+    from over_starts import TARGET_COST, TARGET_REWARD, meets_target, over_starts
 except ImportError:  # imported as experiments.pendulum_paper_code.to_target
-    from experiments.pendulum_paper_code.over_starts import TARGET_COST, TARGET_REWARD, over_starts
+    from experiments.pendulum_paper_code.over_starts import (
+        TARGET_COST,
+        TARGET_REWARD,
+        meets_target,
+        over_starts,
+    )
 
 ANCHORS = Path(__file__).resolve().parents[1] / "anchors"
 PUBLISHED = [ANCHORS / f"pendulum_rhc_ucrl_run{k}.csv" for k in range(3)]
@@ -66,7 +71,7 @@ def first_at_target(reward: torch.Tensor, cost: torch.Tensor, window: int) -> in
         return None
     kernel = torch.ones(1, 1, window, dtype=torch.float64) / window
     r, c = (torch.conv1d(x.double()[None, None], kernel)[0, 0] for x in (reward, cost))
-    hit = ((r >= TARGET_REWARD) & (c <= TARGET_COST)).nonzero()
+    hit = meets_target(r, c).nonzero()
     return None if len(hit) == 0 else int(hit[0]) + window
 
 
@@ -129,14 +134,7 @@ def our_row(folder: Path, starts: int) -> dict:
         ready, ran = ready_seconds(folder, len(means)), None
     except ValueError:  # file times lost: wall times unknown, the rest still holds
         ready, ran = ["unknown"] * len(means), "unknown s (file times lost in a copy)"
-    hit = next(
-        (
-            t
-            for t, row in enumerate(means)
-            if row["reward"] >= TARGET_REWARD and row["cost"] <= TARGET_COST
-        ),
-        None,
-    )
+    hit = next((t for t, row in enumerate(means) if meets_target(row["reward"], row["cost"])), None)
     last = means[-1] if means else None
     if ran is None:
         end = max(p.stat().st_mtime for p in (folder / "played").iterdir())
