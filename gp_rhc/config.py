@@ -16,6 +16,10 @@ horizon = 20
 [planner]                  # gradient-play budget of lines 9 and 10
 [ledger]                   # ground-truth evaluation budget
 ```
+
+A file may start from another run config: ``base = "parent.toml"`` (relative to the
+file) takes every key of the parent and this file's keys over them, tables merged
+(:func:`read_run_toml`).
 """
 
 from __future__ import annotations
@@ -507,10 +511,47 @@ def read_toml(path: str | Path, what: str = "config file") -> dict:
         raise ValueError(f"{what} {path} is not valid TOML: {err}") from None
 
 
+def read_run_toml(path: str | Path, what: str = "config file") -> dict:
+    """A run config's TOML document with its ``base`` resolved (not yet validated).
+
+    ``base = "other.toml"`` (a path relative to this file) starts from that run config,
+    itself resolved the same way; this file's keys replace the base's, and a table merges
+    into the base's table (:func:`merge`): a file that changes two lines of another says
+    only those two. The resolved document is what a run validates and writes to its
+    ``config.json``, so a run folder does not depend on the files it was built from.
+
+    Raises:
+        TypeError: ``base`` is not a string.
+        ValueError: a chain of bases that returns to a file already in it.
+        FileNotFoundError: a missing file (the base is named with the file naming it).
+    """
+    chain: list[Path] = []
+    layers: list[dict] = []
+    path = Path(path)
+    while True:
+        data = read_toml(path, what)
+        chain.append(path.resolve())
+        base = data.pop("base", None)
+        layers.append(data)
+        if base is None:
+            break
+        if not isinstance(base, str):
+            raise TypeError(f"{path}: base must be a path string (a run config), not {base!r}")
+        path = path.parent / base
+        what = f"base of {chain[-1].name}:"
+        if path.resolve() in chain:
+            raise ValueError(f"{chain[0]}: base {base!r} returns to a file already in the chain")
+    out: dict = {}
+    for layer in reversed(layers):
+        out = merge(out, layer)
+    return out
+
+
 def load_config(path: str | Path, **overrides) -> RunConfig:
-    """Read and validate a TOML run configuration; ``overrides`` replace top-level keys
-    (a table, e.g. ``beta={"schedule": "rkhs"}``, merges into the file's table)."""
-    data = read_toml(path)
+    """Read and validate a TOML run configuration (its ``base`` resolved by
+    :func:`read_run_toml`); ``overrides`` replace top-level keys (a table, e.g.
+    ``beta={"schedule": "rkhs"}``, merges into the file's table)."""
+    data = read_run_toml(path)
     try:
         return config_from_dict(merge(data, {k: v for k, v in overrides.items() if v is not None}))
     except (TypeError, ValueError) as err:

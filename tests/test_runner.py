@@ -174,6 +174,45 @@ def test_missing_keys_and_bad_toml(tmp_path):
     assert cfg.lam == 3.0 and math.isfinite(cfg.lam)
 
 
+def test_a_base_config_is_the_parent_with_the_childs_keys_over_it(tmp_path):
+    (tmp_path / "parent.toml").write_text(TINY.read_text() + "\n[planner.options]\ntie_break = 2\n")
+    (tmp_path / "runs").mkdir()
+    # A child in a subfolder (its base is relative to it) changes a top-level key and one
+    # key of two tables; a grandchild changes one more key.
+    (tmp_path / "runs" / "child.toml").write_text(
+        'base = "../parent.toml"\nalgorithm = "rh_ucrl"\n[model]\nlengthscale = 2.0\n'
+        "[planner.options]\ntie_break_iters = 3\n"
+    )
+    (tmp_path / "runs" / "grandchild.toml").write_text('base = "child.toml"\nepisodes = 2\n')
+    # The same run written out in full by hand.
+    full = TINY.read_text().replace('algorithm = "rhc_ucrl"', 'algorithm = "rh_ucrl"')
+    full = full.replace("episodes = 3", "episodes = 2").replace(
+        "lengthscale = 0.5", "lengthscale = 2.0"
+    )
+    (tmp_path / "full.toml").write_text(
+        full + "\n[planner.options]\ntie_break = 2\ntie_break_iters = 3\n"
+    )
+    got = load_config(tmp_path / "runs" / "grandchild.toml")
+    assert got == load_config(tmp_path / "full.toml")
+    assert got.model.outputscale == 1.0 and got.planner.options == {
+        "tie_break": 2,
+        "tie_break_iters": 3,
+    }
+
+
+def test_a_bad_base_is_named(tmp_path):
+    (tmp_path / "a.toml").write_text('base = "b.toml"\nepisodes = 1\n')
+    (tmp_path / "b.toml").write_text('base = "a.toml"\n')
+    with pytest.raises(ValueError, match="returns to a file already in the chain"):
+        load_config(tmp_path / "a.toml")
+    (tmp_path / "c.toml").write_text('base = "missing.toml"\n')
+    with pytest.raises(FileNotFoundError, match=r"base of c.toml: .*missing.toml does not exist"):
+        load_config(tmp_path / "c.toml")
+    (tmp_path / "d.toml").write_text("base = 3\n")
+    with pytest.raises(TypeError, match="base must be a path string"):
+        load_config(tmp_path / "d.toml")
+
+
 def test_primal_dual_multiplier_follows_the_observed_violation():
     from gp_rhc.algorithms import make_algorithm
     from gp_rhc.envs import make
