@@ -833,3 +833,44 @@ def test_model_credit_kernel_file_reconditions_the_runs_data(tmp_path):
     assert torch.equal(model.Z, algo.model.Z)
     assert torch.allclose(model.predict(z)[0], reference.predict(z)[0], rtol=1e-10, atol=1e-12)
     assert not torch.allclose(model.predict(z)[0], algo.model.predict(z)[0], atol=1e-6)
+
+
+def test_violations_at_another_threshold_where_solved_by_hand():
+    """(b - robust J_u)_+ per episode and the running sum of (b - J_u)_+, at b = 175."""
+    from experiments.pendulum_paper_code.at_threshold import violations_at
+
+    rows = [
+        {"J_u": "170", "robust_J_u": "172"},
+        {"J_u": "180", "robust_J_u": "176"},
+        {"J_u": "160", "robust_J_u": "150"},
+    ]
+    robust, V = violations_at(rows, 175.0)
+    assert robust.tolist() == [3.0, 0.0, 25.0]
+    assert V.tolist() == [5.0, 5.0, 20.0]
+
+
+def test_an_unconstrained_run_scored_at_another_b_is_its_run_at_that_b(tmp_path):
+    """RH-UCRL run at b = 2 and at b = 4 plays the same episodes; the first run scored at
+    b = 4 has the second run's own ledger violations. A constrained run at another b is
+    refused, and at its own b it reads its ledger's columns."""
+    from experiments.pendulum_paper_code.at_threshold import scored
+    from gp_rhc.config import load_config
+    from gp_rhc.plotting import load_runs
+    from gp_rhc.runner import run
+
+    unconstrained = {"algorithm": "rh_ucrl", "ledger": {"oracle": False}}
+    for b in (2.0, 4.0):
+        run(load_config("tests/fixtures/tiny.toml", b=b, **unconstrained), tmp_path / f"rh{b:g}")
+    run(load_config("tests/fixtures/tiny.toml", ledger={"oracle": False}), tmp_path / "rhc")
+    low, high = load_runs(tmp_path / "rh2"), load_runs(tmp_path / "rh4")
+    assert low[0].col("J_u").tolist() == high[0].col("J_u").tolist()
+    robust, V = scored(low[0], 4.0)
+    assert robust.tolist() == pytest.approx(high[0].col("robust_violation").tolist(), abs=1e-12)
+    assert V.tolist() == pytest.approx(high[0].col("V_T").tolist(), abs=1e-12)
+    assert V[-1] > 0  # b = 4 of H = 5 is violated: the comparison is not of zeros
+    (rhc,) = load_runs(tmp_path / "rhc")
+    with pytest.raises(ValueError, match="rhc_ucrl plans with b"):
+        scored(rhc, 4.0)
+    robust, V = scored(rhc, 2.0)
+    assert robust.tolist() == pytest.approx(rhc.col("robust_violation").tolist(), abs=1e-12)
+    assert V.tolist() == pytest.approx(rhc.col("V_T").tolist(), abs=1e-12)
