@@ -81,7 +81,7 @@ def main() -> None:
             parser.error(f"{folder} is not a results folder with episodes: no episodes.csv")
     runs = load_runs(args.folders[0], folders=args.folders)
     try:
-        scores = {id(run): scored(run, args.b) for run in runs}
+        scores = {run.folder: scored(run, args.b) for run in runs}
     except ValueError as err:
         parser.error(str(err))
     print(f"At b = {args.b:g} (robust violation: mean of the last {args.last} episodes)\n")
@@ -91,7 +91,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     for run in runs:
-        robust, V = scores[id(run)]
+        robust, V = scores[run.folder]
         U = run.col("robust_J_u")
         print(
             f"| {run.folder.parent.name}/{run.folder.name} | {run.cfg['algorithm']} "
@@ -101,8 +101,8 @@ def main() -> None:
     print("\n| series | seeds | robust violation [95%] | V_T [95%] |")
     print("|---|---|---|---|")
     for label, group in group_runs(runs).items():
-        robust = [scores[id(r)][0][-args.last :].mean() for r in group]
-        V = [scores[id(r)][1][-1] for r in group]
+        robust = [scores[r.folder][0][-args.last :].mean() for r in group]
+        V = [scores[r.folder][1][-1] for r in group]
         print(f"| {label} | {len(group)} | {interval(robust)} | {interval(V)} |")
 
 
