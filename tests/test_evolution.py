@@ -315,3 +315,42 @@ def test_line9_zero_gap_is_recorded_for_a_non_vectorised_agent():
     program, opponent = planner.line9_program(problem, adversary_policy(task))
     hm = HallucinatedModel(task, model, 1.5, CommonNoise.draw(task, 4, torch.Generator()))
     assert planner.zero_gap(program, hm, agent, opponent) == 0.0
+
+
+@pytest.mark.parametrize("kind", ["gradient", "evolution"])
+def test_plan_seconds_is_the_whole_plan_line_10_included(kind, monkeypatch):
+    """``plan_seconds`` times lines 9 and 10 together: with line 10's solve made to take
+    0.3 s longer (a sleep), the plan's time exceeds line 9's by at least that, and it is
+    no longer than the wall time of the call around it; it is a declared column."""
+    import time
+
+    import gp_rhc.planners.gradient as gradient_planner
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import world
+
+    task, cfg, model = world()
+    options = {"rounds": 2, "pairs": 1} if kind == "evolution" else {}
+    config = cfg.planner.__class__(kind=kind, particles=2, iters=2, options=options)
+    planner = make_planner(task, config, torch.Generator().manual_seed(0))
+    problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), torch.Generator())
+    solve, line9 = gradient_planner.solve, planner.line9
+    spent = {}
+
+    def slow_solve(*args, **kwargs):  # line 10's solve (line 9's ES calls its own import)
+        time.sleep(0.3)
+        return solve(*args, **kwargs)
+
+    def timed_line9(*args):
+        t0 = time.perf_counter()
+        out = line9(*args)
+        spent["line9"] = time.perf_counter() - t0
+        return out
+
+    monkeypatch.setattr(gradient_planner, "solve", slow_solve)
+    planner.line9 = timed_line9
+    t0 = time.perf_counter()
+    result = planner.plan(problem, agent_policy(task), adversary_policy(task))
+    wall = time.perf_counter() - t0
+    assert "plan_seconds" in planner.diagnostic_columns
+    assert spent["line9"] + 0.3 <= result.diagnostics["plan_seconds"] <= wall

@@ -142,6 +142,7 @@ class EvolutionPlanner(GradientPlayPlanner):
             *(("line9_eta_floored",) if eta_floor else ()),
             "line10_iters",
             "line10_L",
+            "plan_seconds",
         )
 
     def posterior(self, problem: PlanningProblem):

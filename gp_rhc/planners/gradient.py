@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 
 import torch
 
@@ -57,7 +58,14 @@ class GradientPlayPlanner:
             Needs ``tie_break``.
     """
 
-    diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", "line10_iters", "line10_L")
+    diagnostic_columns = (
+        "line9_iters",
+        "line9_L",
+        "line9_zero_gap",
+        "line10_iters",
+        "line10_L",
+        "plan_seconds",
+    )
     # defaults for planners pickled before these options
     tie_iters, tie_carry, tie_method, tie_restarts, tie_etas = 0, False, "gradient", 0, "line9"
     candidate: tuple[BoxPolicy, BoxPolicy] | None = None  # carried across plans
@@ -120,7 +128,12 @@ class GradientPlayPlanner:
         return self.etas
 
     def plan(self, problem: PlanningProblem, policy: BoxPolicy, adversary: BoxPolicy) -> PlanResult:
-        """Line 9 then line 10 on one draw of common noise (see the module docstring)."""
+        """Line 9 then line 10 on one draw of common noise (see the module docstring).
+
+        ``plan_seconds`` in the diagnostics is the whole plan's wall time (lines 9 and 10,
+        the tie-break and the solve error included): issue 15's per-episode planning time.
+        """
+        t0 = time.perf_counter()
         c, v = self.config, problem.variant
         noise = CommonNoise.draw(self.task, c.particles, problem.generator)
         hm = HallucinatedModel(
@@ -147,6 +160,7 @@ class GradientPlayPlanner:
             diagnostics["line9_solve_error"] = math.nan
             if self.plans % self.exact_every == 0:
                 diagnostics["line9_solve_error"] = self.solve_error(problem, policy)
+        diagnostics["plan_seconds"] = time.perf_counter() - t0
         return PlanResult(policy, adversary, self.etas, diagnostics)
 
     def line9_program(self, problem: PlanningProblem, adversary: BoxPolicy):
