@@ -354,3 +354,40 @@ def test_plan_seconds_is_the_whole_plan_line_10_included(kind, monkeypatch):
     wall = time.perf_counter() - t0
     assert "plan_seconds" in planner.diagnostic_columns
     assert spent["line9"] + 0.3 <= result.diagnostics["plan_seconds"] <= wall
+
+
+def test_rescore_iters_sets_keep_bests_fresh_best_response(monkeypatch):
+    """``rescore_iters`` is the step count of ``keep_best``'s fresh best responses
+    (``select_restart``'s ``fresh_iters``); absent, line 10's ``iters``; refused at load
+    time without ``keep_best`` and below 0."""
+    from pathlib import Path
+
+    import gp_rhc.planners.evolution as evolution_planner
+    from gp_rhc.algorithms.variants import variant
+    from gp_rhc.config import load_config
+    from gp_rhc.planners import PlanningProblem, make_planner
+    from tests.test_exact_planner import world
+
+    task, cfg, model = world()
+    seen = []
+    select = evolution_planner.select_restart
+
+    def spy(hm, runs, program, lr, fresh_iters):
+        seen.append(fresh_iters)
+        return select(hm, runs, program, lr, fresh_iters)
+
+    monkeypatch.setattr(evolution_planner, "select_restart", spy)
+    for extra, expected in (({}, 7), ({"rescore_iters": 3}, 3), ({"rescore_iters": 0}, 0)):
+        options = {"rounds": 2, "pairs": 1, "keep_best": True, **extra}
+        config = cfg.planner.__class__(kind="evolution", particles=2, iters=7, options=options)
+        planner = make_planner(task, config, torch.Generator().manual_seed(0))
+        gen = torch.Generator()
+        problem = PlanningProblem(task, model, 1.5, 5.0, 2.0, variant("rhc_ucrl"), gen)
+        planner.plan(problem, agent_policy(task), adversary_policy(task))
+        assert seen[-1] == expected
+    tiny = Path(__file__).parent / "fixtures" / "tiny.toml"
+    with pytest.raises(ValueError, match="rescore_iters.*keep_best"):
+        load_config(tiny, planner={"kind": "evolution", "options": {"rescore_iters": 3}})
+    bad = {"keep_best": True, "rescore_iters": -1}
+    with pytest.raises(ValueError, match="planner.options.rescore_iters"):
+        load_config(tiny, planner={"kind": "evolution", "options": bad})

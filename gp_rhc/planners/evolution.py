@@ -30,7 +30,8 @@ Three candidates, the warm start, the round's centre that scored best against it
 round's players, and the last centre, are rescored on one footing by
 [`select_restart`][gp_rhc.solvers.select_restart] (each against every candidate's
 adversary and etas and a fresh best response of ``iters`` steps, so none wins because
-its own adversary was weak; theory/README.md, choice 56).
+its own adversary was weak; theory/README.md, choice 56); ``rescore_iters`` sets that
+response's steps (by default line 10's ``iters``).
 
 ``fresh_noise = true`` draws new common noise (``particles`` start states and step noise)
 for each ES round, its ES step and its inner steps alike; false plans every round on the
@@ -85,11 +86,16 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_mean: with ``subset_size``, the mean from the subset too (certified).
         keep_best: choose among the warm start, the best round's centre and the last
             centre by an unbiased rescoring (the module docstring); false: the last.
+        rescore_iters: the steps of ``keep_best``'s fresh best response to each
+            candidate (None: ``config.iters``, line 10's; 0: none, each candidate scored
+            against the candidates' adversaries only). Needs ``keep_best``.
         fresh_noise: a new draw of common noise for each ES round (the module
             docstring); false: the plan's one draw for every round.
         eta_floor: reset each line-9 eta that scores below eta = 0 after each round
             (the module docstring).
     """
+
+    rescore_iters: int | None = None  # the default, for planners pickled before the option
 
     def __init__(
         self,
@@ -106,6 +112,7 @@ class EvolutionPlanner(GradientPlayPlanner):
         subset_tol: float = 1e-3,
         subset_mean: bool = False,
         keep_best: bool = False,
+        rescore_iters: int | None = None,
         fresh_noise: bool = False,
         eta_floor: bool = False,
     ) -> None:
@@ -130,6 +137,14 @@ class EvolutionPlanner(GradientPlayPlanner):
                 f"`planner.options.subset_size` > 0; got subset_size = {self.subset_size}"
             )
         self.keep_best = require_bool("planner.options.keep_best", keep_best)
+        if rescore_iters is not None and not keep_best:
+            raise ValueError(
+                "config key `planner.options.rescore_iters` sets keep_best's rescoring: set "
+                "`planner.options.keep_best = true` too, or drop it"
+            )
+        if rescore_iters is not None:
+            require_int("planner.options.rescore_iters", rescore_iters, minimum=0)
+        self.rescore_iters = rescore_iters
         self.fresh_noise = require_bool("planner.options.fresh_noise", fresh_noise)
         self.eta_floor = require_bool("planner.options.eta_floor", eta_floor)
         self.generator = generator
@@ -196,7 +211,7 @@ class EvolutionPlanner(GradientPlayPlanner):
             candidates = [warm, best, self.snapshot(policy, opponent, etas)]
             runs = [(SimpleNamespace(objective=math.nan), candidate) for candidate in candidates]
             winner, (pi, adv, et) = select_restart(
-                hm, runs, program, budget["lr"], self.config.iters
+                hm, runs, program, budget["lr"], self.fresh_iters()
             )
             policy.set_vector(pi.vector())
             opponent.load_state_dict(adv.state_dict())
@@ -212,6 +227,11 @@ class EvolutionPlanner(GradientPlayPlanner):
                 value = float(final(policy.vector()[None])[0])
         diagnostics.update(line9_L=value, line9_seconds=time.perf_counter() - t0)
         return diagnostics
+
+    def fresh_iters(self) -> int:
+        """The steps of ``keep_best``'s fresh best responses: ``rescore_iters``, else line
+        10's ``iters``."""
+        return self.config.iters if self.rescore_iters is None else self.rescore_iters
 
     @staticmethod
     def snapshot(policy, opponent, etas: dict) -> tuple:
