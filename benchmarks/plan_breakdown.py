@@ -114,15 +114,18 @@ def timed_parts(seconds: dict):
             setattr(owner, name, f)
 
 
-def prepared(rounds: int):
-    """The algorithm after its first plan on n = 2,000 random-play transitions, set to
-    plan ``rounds`` rounds next (a fresh copy each call: every timed plan starts alike)."""
-    cfg = load_config(CONFIG)
+def prepared(rounds: int | None, config: Path = CONFIG):
+    """The algorithm of ``config`` given n = 2,000 random-play transitions, set to make a
+    later plan (as after its first) of ``rounds`` rounds (None: the config's); a fresh
+    copy each call, so every timed plan starts alike."""
+    cfg = load_config(config)
     task = make(cfg.task, **cfg.task_options)
     algorithm = make_algorithm(task, cfg, cfg.b, torch.Generator().manual_seed(0))
     with torch.no_grad():
         algorithm.add_transitions(task.random_rollout(10, torch.Generator().manual_seed(0)))
-    algorithm.planner.plans, algorithm.planner.rounds = 1, rounds  # a later, warm plan
+    algorithm.planner.plans = 1  # a later, warm plan
+    if rounds is not None:
+        algorithm.planner.rounds = rounds
     return algorithm
 
 

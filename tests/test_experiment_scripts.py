@@ -10,6 +10,7 @@ import torch
 from experiments.pendulum_paper_code.to_target import (
     PUBLISHED,
     first_at_target,
+    plan_seconds_range,
     published_rows,
     ready_seconds,
     same_rate_p,
@@ -92,6 +93,18 @@ def test_each_pair_is_ready_when_its_episode_starts(tmp_path):
     and 350 s into the run."""
     planted_run(tmp_path, (1350, 1390))
     assert ready_seconds(tmp_path, 2) == pytest.approx([300.0, 350.0])
+
+
+def test_the_plan_time_range_is_the_ledgers_plan_seconds(tmp_path):
+    """Three episodes planned in 61.4, 12.2 and 30 s read "12-61 s"; a ledger whose first
+    episode predates the column (blank) counts the others only; one without the column
+    reads "not recorded"."""
+    (tmp_path / "episodes.csv").write_text("episode,plan_seconds\n1,61.4\n2,12.2\n3,30\n")
+    assert plan_seconds_range(tmp_path) == "12-61 s"
+    (tmp_path / "episodes.csv").write_text("episode,plan_seconds\n1,\n2,90.6\n")
+    assert plan_seconds_range(tmp_path) == "91-91 s"
+    (tmp_path / "episodes.csv").write_text("episode,seconds\n1,50\n")
+    assert plan_seconds_range(tmp_path) == "not recorded"
 
 
 def test_a_run_has_plateaued_when_its_last_window_moved_by_at_most_tol_h(tmp_path):

@@ -23,6 +23,9 @@ logged cost <= 60 (the budget), in the published code's units.
   ``--against FOLDER ...`` (runs of another config or code) the second group is counted
   alike, and Fisher's exact test (two-sided) gives the p-value of "both groups have one
   rate".
+- **Planning time**: the range over the run's episodes of the ledger's ``plan_seconds``
+  (each plan's lines 9 and 10, issue 15's 60 s target), "not recorded" for runs made
+  before that column.
 
 Run: ``python experiments/pendulum_paper_code/to_target.py [FOLDER ...] [--against
 FOLDER ...] [--window N] [--starts N]`` (the published rows alone without folders; a few
@@ -92,6 +95,7 @@ def published_rows(window: int) -> list[dict]:
                 "seconds": None,
                 "level": f"{float(reward[-500:].mean()):.0f} / {float(cost[-500:].mean()):.0f}",
                 "ran": f"{len(table)} episodes",
+                "plans": "-",
             }
         )
     return rows
@@ -123,6 +127,16 @@ def ready_seconds(folder: Path, episodes: int) -> list[float]:
     return out
 
 
+def plan_seconds_range(folder: Path) -> str:
+    """The smallest and largest ``plan_seconds`` of the run's ledger ("10-70 s"), or "not
+    recorded" where no episode has one."""
+    values = [r.get("plan_seconds") or "" for r in ledger_episodes(folder).values()]
+    seconds = [float(v) for v in values if v != ""]
+    if not seconds:
+        return "not recorded"
+    return f"{min(seconds):.0f}-{max(seconds):.0f} s"
+
+
 def our_row(folder: Path, starts: int) -> dict:
     """The first played pair of the run in ``folder`` whose mean over ``starts`` starts
     meets the target: transitions by the end of its episode, and the run's wall time until
@@ -146,6 +160,7 @@ def our_row(folder: Path, starts: int) -> dict:
         "seconds": None if hit is None else ready[hit],
         "level": "-" if last is None else f"{last['reward']:.0f} / {last['cost']:.0f} (last)",
         "ran": f"{warmup + STEPS * len(means)} transitions, {ran}",
+        "plans": plan_seconds_range(folder),
     }
 
 
@@ -213,13 +228,13 @@ def main() -> None:
     print(f"Target: logged reward >= {TARGET_REWARD:g} with cost <= {TARGET_COST:g}")
     print(f"(published: rolling mean of {args.window} episodes; ours: mean over each played")
     print(f"pair's {args.starts} starts)\n")
-    print("| run | transitions to the target | wall time to it | level | ran |")
-    print("|---|---|---|---|---|")
+    print("| run | transitions to the target | wall time to it | level | ran | a plan |")
+    print("|---|---|---|---|---|---|")
     for row in rows:
         to = "not reached" if row["transitions"] is None else f"{row['transitions']:,}"
         secs = row["seconds"]
         secs = "-" if secs is None else secs if isinstance(secs, str) else f"{secs:.0f} s"
-        print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} |")
+        print(f"| {row['run']} | {to} | {secs} | {row['level']} | {row['ran']} | {row['plans']} |")
     if ours:
         a = print_count("ours" if not others else "the folders", ours)
     if others:
