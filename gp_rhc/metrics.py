@@ -46,6 +46,10 @@ COLUMNS = (
     "logged_cost",
     "seconds",
 )  # then the planner's diagnostics (the gradient planner's: line9_iters, line9_L, ...)
+WALL_CLOCK_COLUMNS = ("seconds", "line9_seconds", "plan_seconds")
+"""The ledger's wall times (the episode's, line 9's, the plan's): the only columns in
+which two runs of one config and seed differ, a resumed run and an uninterrupted one
+included."""
 
 
 def instantaneous_regret(oracle_robust_reward: float | None, robust_J_r: float) -> float:

@@ -19,7 +19,7 @@ from gp_rhc.algorithms import ALGORITHMS
 from gp_rhc.cli import main
 from gp_rhc.config import load_config
 from gp_rhc.integrity import FolderLock, IntegrityError
-from gp_rhc.metrics import Ledger
+from gp_rhc.metrics import WALL_CLOCK_COLUMNS, Ledger
 from gp_rhc.runner import run
 
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
@@ -244,13 +244,14 @@ def test_a_kill_during_the_resume_rewrite_loses_no_row(finished_run, tmp_path, m
 
 
 def _same_but_seconds(a: str, b: str) -> bool:
-    """Two ledgers equal in every column but the wall-clock ``seconds``."""
+    """Two ledgers equal in every column but the wall-clock ones (``seconds``,
+    ``plan_seconds``, ...)."""
     import csv
     import io
 
     def rows(text):
         return [
-            {k: v for k, v in r.items() if k != "seconds"}
+            {k: v for k, v in r.items() if k not in WALL_CLOCK_COLUMNS}
             for r in csv.DictReader(io.StringIO(text))
         ]
 

@@ -16,6 +16,7 @@ import torch
 
 from gp_rhc.algorithms import ALGORITHMS
 from gp_rhc.config import config_from_dict, load_config
+from gp_rhc.metrics import WALL_CLOCK_COLUMNS
 from gp_rhc.runner import run
 
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
@@ -84,7 +85,7 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
     assert len(a) == len(b) == 6
     for ra, rb in zip(a, b, strict=True):
         for key in ra:
-            if key != "seconds":
+            if key not in WALL_CLOCK_COLUMNS:
                 assert ra[key] == rb[key], (key, ra[key], rb[key])
 
 
