@@ -240,10 +240,10 @@ def test_a_kill_during_the_resume_rewrite_loses_no_row(finished_run, tmp_path, m
             run(load_config(TINY), out, resume=True)
     assert csv_text(out) == before  # the old rows are all there, untouched
     run(load_config(TINY), out, resume=True)
-    assert _same_but_seconds(csv_text(out), csv_text(finished_run))  # = uninterrupted
+    assert _same_but_wall_clock(csv_text(out), csv_text(finished_run))  # = uninterrupted
 
 
-def _same_but_seconds(a: str, b: str) -> bool:
+def _same_but_wall_clock(a: str, b: str) -> bool:
     """Two ledgers equal in every column but the wall-clock ones (``seconds``,
     ``plan_seconds``, ...)."""
     import csv

@@ -130,8 +130,8 @@ def ready_seconds(folder: Path, episodes: int) -> list[float]:
 def plan_seconds_range(folder: Path) -> str:
     """The smallest and largest ``plan_seconds`` of the run's ledger ("10-70 s"), or "not
     recorded" where no episode has one."""
-    values = [r.get("plan_seconds") or "" for r in ledger_episodes(folder).values()]
-    seconds = [float(v) for v in values if v != ""]
+    rows = ledger_episodes(folder).values()
+    seconds = [float(v) for r in rows if (v := r.get("plan_seconds"))]  # blank: before it
     if not seconds:
         return "not recorded"
     return f"{min(seconds):.0f}-{max(seconds):.0f} s"

@@ -137,12 +137,12 @@ class EvolutionPlanner(GradientPlayPlanner):
                 f"`planner.options.subset_size` > 0; got subset_size = {self.subset_size}"
             )
         self.keep_best = require_bool("planner.options.keep_best", keep_best)
-        if rescore_iters is not None and not keep_best:
-            raise ValueError(
-                "config key `planner.options.rescore_iters` sets keep_best's rescoring: set "
-                "`planner.options.keep_best = true` too, or drop it"
-            )
         if rescore_iters is not None:
+            if not keep_best:
+                raise ValueError(
+                    "config key `planner.options.rescore_iters` sets keep_best's rescoring: "
+                    "set `planner.options.keep_best = true` too, or drop it"
+                )
             require_int("planner.options.rescore_iters", rescore_iters, minimum=0)
         self.rescore_iters = rescore_iters
         self.fresh_noise = require_bool("planner.options.fresh_noise", fresh_noise)
