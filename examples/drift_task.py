@@ -20,7 +20,9 @@ class Drift(Task):
             noise_std=noise_std,
             b=b,
         )
-        self.lipschitz = {
+
+    def lipschitz_constants(self):
+        return {
             "f": Lipschitz(1.0063, "bound: ||[1, 0.1, 0.05]||_2 = 1.00623"),
             "r": Lipschitz(1.0, "exact"),
             "u": Lipschitz(0.5, "exact"),

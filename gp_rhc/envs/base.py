@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 
@@ -279,7 +280,17 @@ class Task:
 
     # -- Lipschitz constants -----------------------------------------------------------
 
-    lipschitz: dict[str, Lipschitz]
+    @cached_property
+    def lipschitz(self) -> dict[str, Lipschitz]:
+        """The Lipschitz constants of f, r and u ({"f", "r", "u"}: :class:`Lipschitz`),
+        computed on first use (:meth:`lipschitz_constants`): a numerical estimate of L_f
+        costs a second of Jacobians, which validating a config, which builds the task,
+        does not need."""
+        return self.lipschitz_constants()
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
+        """The task's Lipschitz constants of f, r and u, each with how it was obtained."""
+        raise NotImplementedError  # pragma: no cover - abstract
 
     @property
     def L_f(self) -> float | None:

@@ -54,7 +54,9 @@ class CartPoleTask(Task):
             noise_std=noise_std,
             b=0.9 * horizon if b is None else b,
         )
-        self.lipschitz = {
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
+        return {
             "f": self.estimate_lipschitz("f"),
             "r": Lipschitz(bump_lipschitz(THETA_THRESHOLD), "exact: e^{-1/2} / (12 degrees)"),
             "u": Lipschitz(1.0 / X_THRESHOLD, "exact: 1 / 2.4"),

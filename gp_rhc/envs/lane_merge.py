@@ -66,12 +66,14 @@ class LaneMergeTask(Task):
             noise_std=noise_std,
             b=0.8 * horizon if b is None else b,
         )
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
         # Per car: (p, v, acc) -> (p + dt c, c) with c = clip(v + dt a_max acc), and
         # |c - c'| <= |dv + dt a_max dacc|, so ||df|| <= ||[[1, dt], [0, 1]]||_2 *
         # ||[[1, 0, 0], [0, 1, dt a_max]]||_2 * ||dz||; the two cars are decoupled.
         shear = torch.tensor([[1.0, DT], [0.0, 1.0]], dtype=torch.float64)
         L_f = float(torch.linalg.matrix_norm(shear, ord=2)) * math.hypot(1.0, DT * self.a_max)
-        self.lipschitz = {
+        return {
             "f": Lipschitz(L_f, "bound: ||[[1, dt], [0, 1]]||_2 sqrt(1 + (dt a_max)^2)"),
             "r": Lipschitz(math.hypot(0.8 / self.v_max, 0.4), "exact: ||(0.8 / v_max, 0.4)||"),
             "u": Lipschitz(

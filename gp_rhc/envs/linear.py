@@ -71,8 +71,10 @@ class LinearTask(Task):
             noise_std=noise_std,
             b=0.8 * horizon if b is None else b,
         )
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
         M = torch.cat([self.A, self.B, self.D], 1)
-        self.lipschitz = {
+        return {
             "f": Lipschitz(float(torch.linalg.matrix_norm(M, ord=2)), "exact: ||[A B D]||_2"),
             "r": Lipschitz(bump_lipschitz(self.reward_width), "exact: e^{-1/2} / reward_width"),
             "u": Lipschitz(bump_lipschitz(self.utility_width), "exact: e^{-1/2} / utility_width"),
@@ -131,8 +133,10 @@ class MisalignedTask(LinearTask):
         self.limit_temperature = require_float(
             "limit_temperature", limit_temperature, low=0.0, low_open=True
         )
-        self.lipschitz = {
-            "f": self.lipschitz["f"],
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
+        return {
+            "f": super().lipschitz_constants()["f"],
             "r": Lipschitz(
                 ramp_lipschitz(self.progress_temperature), "exact: 1 / (4 progress_temperature)"
             ),

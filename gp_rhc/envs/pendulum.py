@@ -119,11 +119,14 @@ class PendulumTask(Task):
             noise_std=(0.0 if paper else 0.005) if noise_std is None else noise_std,
             b=(horizon - 60.0 if paper else 0.3 * horizon) if b is None else b,
         )
-        self.lipschitz = {
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
+        paper = self.variant == "paper_code"
+        return {
             "f": self.estimate_lipschitz("f"),
             "r": reward_lipschitz(self.c_max),
             "u": utility_lipschitz(
-                smooth_cost or not paper,
+                self.smooth_cost or not paper,
                 self.utility_temperature,
                 "|wrap th|" if paper else "cos",
             ),

@@ -27,6 +27,7 @@ import math
 
 import torch
 
+from gp_rhc.envs.base import Lipschitz
 from gp_rhc.envs.pendulum import (
     MAX_SPEED,
     MAX_TORQUE,
@@ -76,7 +77,9 @@ class PendulumObservationTask(PendulumTask):
             noise_std=noise_std,
             b=0.7 * horizon if b is None else b,  # a cost budget of 30% of the steps: 60 of 200
         )
-        self.lipschitz = {
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
+        return {
             "f": self.estimate_lipschitz("f"),
             "r": reward_lipschitz(self.c_max),
             "u": utility_lipschitz(self.smooth_cost, self.utility_temperature, "|wrap o_th|"),

@@ -79,10 +79,12 @@ class RKHSWorldTask(Task):
         hazard = require_float("hazard", hazard, low=-1.0, high=1.0)
         self.goal = torch.full((p,), goal, dtype=torch.float64)
         self.hazard = torch.full((p,), hazard, dtype=torch.float64)
+
+    def lipschitz_constants(self) -> dict[str, Lipschitz]:
         # |D_u g_j(x)| = |<g_j, D_u k(x, .)>| <= B ||D_u k(x, .)||_k = B sqrt(outputscale) / l
         # for a unit direction u; the Frobenius norm bounds the Jacobian of g.
-        grad_g = math.sqrt(p) * self.B * math.sqrt(self.outputscale) / self.lengthscale
-        self.lipschitz = {
+        grad_g = math.sqrt(self.state_dim) * self.B * math.sqrt(self.outputscale) / self.lengthscale
+        return {
             "f": Lipschitz(
                 1.0 - self.mean_decay + grad_g,
                 "bound: (1 - mean_decay) + sqrt(p) B sqrt(outputscale) / lengthscale "

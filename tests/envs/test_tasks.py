@@ -72,6 +72,28 @@ def test_stated_lipschitz_constants_not_exceeded(name, kw, which):
     assert worst > 0.05 * L, f"L_{which} = {L} is suspiciously loose (largest slope {worst})"
 
 
+def test_an_estimated_lipschitz_constant_is_computed_on_first_use_only(monkeypatch):
+    """Building a task (as validating a config does) estimates nothing; the first read of
+    ``lipschitz`` estimates L_f once, a second read reuses it; a task pickled with its
+    constants in its ``__dict__`` (before they were lazy) keeps them."""
+    import gp_rhc.envs.base as base
+
+    calls = []
+    real = base.max_jacobian_norm
+    monkeypatch.setattr(
+        base, "max_jacobian_norm", lambda fn, z: calls.append(len(z)) or real(fn, z)
+    )
+    task = make("cartpole")
+    assert calls == []
+    L = task.L_f
+    assert calls == [20000]
+    assert task.lipschitz["f"].value == L and task.L_f == L
+    assert calls == [20000]
+    older = make("cartpole")
+    older.__dict__["lipschitz"] = {"f": base.Lipschitz(7.0, "stored")}
+    assert older.L_f == 7.0 and calls == [20000]
+
+
 @pytest.mark.parametrize(("name", "kw"), VARIANTS, ids=IDS)
 def test_unbatched_and_batched_inputs_agree(name, kw):
     task = make(name, **kw)
