@@ -23,8 +23,10 @@ draw of its own, the verdict printed on that one.
 Run: ``python experiments/dominance.py RESULTS_FOLDER [--top 12] [--particles 64]
 [--br-iters 200] [--br-restarts 8] [--seed 0] [--oracle OTHER_PI_STAR.pt ...]
 [--polish ROUNDS [--margin 2] [--candidates 8]]`` (a sweep's ``out``; every
-run in it must share the task and b; ``--oracle`` adds another solve of pi* for the same
-task and b, e.g. another sweep's ``oracles/oracle_<key>.pt``).
+run in it must share the task and b; runs with ``ledger.oracle = false`` give their
+played agents only, and with no pi* at all ``--polish`` makes the first; ``--oracle``
+adds another solve of pi* for the same task and b, e.g. another sweep's
+``oracles/oracle_<key>.pt``).
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ class Scored:
 def collect(
     folder: Path, top: int, extra: list[Path] = ()
 ) -> tuple[object, float, list[tuple[str, float, object, bool]]]:
-    """The task, b and the agents to score: each distinct pi* of the folder's runs (and of
+    """The task, b and the agents to score: each distinct pi* of the folder's runs (none
+    from a run with ``ledger.oracle = false``; and of
     the oracle files ``extra``, say another sweep's ``oracles/oracle_<key>.pt`` of the same
     task and b) and the ``top`` robustly feasible played agents by recorded robust J_r.
 
@@ -85,7 +88,11 @@ def collect(
             setting, task, b = here, make(cfg.task, **cfg.task_options), cfg.b
         elif here != setting:
             raise ValueError(f"{run}: task or b differs from {data[0].folder}; check one setting")
-        records = [load_artifact(run / "oracle.pt", "the oracle", config_hash(cfg.to_dict()))]
+        records = []  # a run with ledger.oracle = false has no pi*: its agents only
+        if cfg.ledger.oracle:
+            records.append(
+                load_artifact(run / "oracle.pt", "the oracle", config_hash(cfg.to_dict()))
+            )
         if run == data[0].folder:
             records += [load_artifact(path, "another pi*") for path in extra]
         for record in records:
@@ -248,6 +255,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     task, b, agents = collect(args.folder, args.top, args.oracle)
+    if not args.polish and not any(is_oracle for *_, is_oracle in agents):
+        parser.error(
+            f"{args.folder}: no pi* to check (its runs have ledger.oracle = false and no "
+            "--oracle was given); pass --polish ROUNDS to make one from the played agents"
+        )
     seed = args.seed
     if args.polish:
         o = polish(task, b, agents, args.polish, args)

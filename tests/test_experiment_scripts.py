@@ -585,6 +585,28 @@ def test_dominance_polish_prints_a_pi_star_that_a_run_takes_as_given(tmp_path, c
     assert value[1] > value[0] + 0.1, value
 
 
+def test_dominance_makes_the_first_pi_star_from_runs_without_one(tmp_path, capsys):
+    """Runs with ``ledger.oracle = false`` (the paper-code setting's) have no pi*: the
+    check refuses to run without ``--polish`` (naming the flag), and with it prints a
+    pi* made from their played agents, which scores them all."""
+    from experiments.dominance import main
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    cfg = load_config("tests/fixtures/tiny.toml", b=0.5, ledger={"oracle": False})
+    run(cfg, tmp_path / "sweep" / "run")
+    assert not (tmp_path / "sweep" / "run" / "oracle.pt").exists()
+    flags = "--particles 8 --br-iters 10 --br-restarts 2 --candidates 4 --top 3"
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "sweep"), *flags.split()])
+    assert "pass --polish ROUNDS" in capsys.readouterr().err
+    main([str(tmp_path / "sweep"), "--polish", "1", *flags.split()])
+    printed = capsys.readouterr().out
+    assert "pi* polished from 'best of the dominance check: run episode" in printed
+    assert "oracle_policy = [" in printed and "| pi* (the polish) |" in printed
+    assert printed.count("| run episode ") == 3
+
+
 def test_dominance_polish_keeps_its_start_where_the_answer_loses_on_a_held_out_draw(
     tmp_path, capsys, monkeypatch
 ):
