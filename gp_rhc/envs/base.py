@@ -283,14 +283,16 @@ class Task:
     @cached_property
     def lipschitz(self) -> dict[str, Lipschitz]:
         """The Lipschitz constants of f, r and u ({"f", "r", "u"}: :class:`Lipschitz`),
-        computed on first use (:meth:`lipschitz_constants`): a numerical estimate of L_f
-        costs a second of Jacobians, which validating a config, which builds the task,
-        does not need."""
+        computed on first use (:meth:`lipschitz_constants`), so that building a task, as
+        validating a config does, costs no Jacobians (a numerical L_f: 0.2-0.6 s)."""
         return self.lipschitz_constants()
 
     def lipschitz_constants(self) -> dict[str, Lipschitz]:
         """The task's Lipschitz constants of f, r and u, each with how it was obtained."""
-        raise NotImplementedError  # pragma: no cover - abstract
+        raise NotImplementedError(
+            f"task {type(self).__name__} defines no lipschitz_constants(): return "
+            '{"f": Lipschitz(...), "r": ..., "u": ...} (value None where unknown)'
+        )
 
     @property
     def L_f(self) -> float | None:

@@ -94,6 +94,16 @@ def test_an_estimated_lipschitz_constant_is_computed_on_first_use_only(monkeypat
     assert older.L_f == 7.0 and calls == [20000]
 
 
+def test_a_task_without_lipschitz_constants_says_what_to_define():
+    from gp_rhc.envs.base import Task
+
+    class Bare(Task):
+        pass
+
+    with pytest.raises(NotImplementedError, match=r"Bare defines no lipschitz_constants\(\)"):
+        _ = Bare().L_f
+
+
 @pytest.mark.parametrize(("name", "kw"), VARIANTS, ids=IDS)
 def test_unbatched_and_batched_inputs_agree(name, kw):
     task = make(name, **kw)
