@@ -15,9 +15,9 @@ planner error. Every number is read from the runs' files.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -304,4 +304,9 @@ def summarize(path: str | Path) -> str:
 
 
 if __name__ == "__main__":
-    print(summarize(sys.argv[1]), end="")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="a results folder (a sweep's out, or one run)")
+    args = parser.parse_args()
+    if not args.folder.is_dir():
+        parser.error(f"{args.folder} is not a folder; give a results folder, e.g. results/default")
+    print(summarize(args.folder), end="")

@@ -34,6 +34,18 @@ def summarize_module():
     return summarize
 
 
+def test_summarize_refuses_a_missing_folder_with_its_usage(tmp_path):
+    """The script's command line: a folder that does not exist is a usage error (exit 2)
+    naming it, not a traceback."""
+    script = Path(__file__).parents[1] / "experiments" / "summarize.py"
+    missing = tmp_path / "no_such_results"
+    done = subprocess.run(
+        [sys.executable, str(script), str(missing)], capture_output=True, text=True
+    )
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert f"{missing} is not a folder" in done.stderr and "usage: summarize.py" in done.stderr
+
+
 def rows(out):
     with open(Path(out) / "episodes.csv") as fh:
         return list(csv.DictReader(fh))
