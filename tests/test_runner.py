@@ -20,15 +20,14 @@ from gp_rhc.metrics import WALL_CLOCK_COLUMNS
 from gp_rhc.runner import run
 
 TINY = Path(__file__).parent / "fixtures" / "tiny.toml"
+SUMMARIZE = Path(__file__).parents[1] / "experiments" / "summarize.py"
 
 
 def summarize_module():
     """experiments/summarize.py (a script, not a package module), imported."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location(
-        "summarize", Path(__file__).parents[1] / "experiments" / "summarize.py"
-    )
+    spec = importlib.util.spec_from_file_location("summarize", SUMMARIZE)
     summarize = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(summarize)
     return summarize
@@ -37,10 +36,9 @@ def summarize_module():
 def test_summarize_refuses_a_missing_folder_with_its_usage(tmp_path):
     """The script's command line: a folder that does not exist is a usage error (exit 2)
     naming it, not a traceback."""
-    script = Path(__file__).parents[1] / "experiments" / "summarize.py"
     missing = tmp_path / "no_such_results"
     done = subprocess.run(
-        [sys.executable, str(script), str(missing)], capture_output=True, text=True
+        [sys.executable, str(SUMMARIZE), str(missing)], capture_output=True, text=True
     )
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert f"{missing} is not a folder" in done.stderr and "usage: summarize.py" in done.stderr
