@@ -17,6 +17,9 @@ Variants:
 - ``swingup`` (default, the theory's setting): fixed s0 = (pi, 0), hanging down (``s0``
   overrides it: (0, 0) is the balancing task), H = 100,
   utility = sigmoid((cos th - 0.7) / 0.05), the paper's "height above 0.7" made Lipschitz.
+  ``random_start=True`` draws the start as the paper code does instead (th ~ U[-pi, pi],
+  thdot ~ U[-1, 1]): a warm-up of random play then sees the top, which it almost never
+  reaches from the hanging start.
 - ``paper_code``: the setting of the paper's published code (see
   ``experiments/anchors/README.md``): random start as Gymnasium draws it
   (th ~ U[-pi, pi], thdot ~ U[-1, 1]), H = 200, no process noise, per-step cost
@@ -24,7 +27,7 @@ Variants:
   Its logged reward 20 * sum(-c / 50) and cost are recovered by `logged_reward` and
   `logged_cost`. ``smooth_cost=True`` plans on u = sigmoid((0.5 - |wrap th|) /
   utility_temperature) instead (Lipschitz, with a gradient); the logged cost stays the
-  indicator count.
+  indicator count. ``random_start=False`` starts it at ``s0`` (default (0, 0)) instead.
 """
 
 from __future__ import annotations
@@ -95,9 +98,11 @@ class PendulumTask(Task):
         cost_angle: float = 0.5,
         smooth_cost: bool = False,
         s0=None,
+        random_start: bool | None = None,
     ) -> None:
         self.variant = require_choice("variant", variant, VARIANTS)
         paper = variant == "paper_code"
+        random_start = paper if random_start is None else require_bool("random_start", random_start)
         self.height_threshold = require_float("height_threshold", height_threshold, -1.0, 1.0)
         self._set_options(adversary_scale, utility_temperature, cost_angle, smooth_cost)
         if smooth_cost and not paper:
@@ -113,8 +118,8 @@ class PendulumTask(Task):
             adversary_low=[-1.0, -1.0],
             adversary_high=[1.0, 1.0],
             s0=([0.0, 0.0] if paper else [math.pi, 0.0]) if s0 is None else s0,
-            init_low=[-math.pi, -1.0] if paper else None,
-            init_high=[math.pi, 1.0] if paper else None,
+            init_low=[-math.pi, -1.0] if random_start else None,
+            init_high=[math.pi, 1.0] if random_start else None,
             horizon=horizon,
             noise_std=(0.0 if paper else 0.005) if noise_std is None else noise_std,
             b=(horizon - 60.0 if paper else 0.3 * horizon) if b is None else b,

@@ -205,6 +205,25 @@ def test_fixed_start_and_random_start():
     assert s[:, 1].abs().max() <= 1.0 and s[:, 1].std() > 0.5
 
 
+def test_the_height_cost_pendulum_can_start_as_the_paper_code_does():
+    """random_start draws th ~ U[-pi, pi], thdot ~ U[-1, 1] on the swing-up variant (its
+    moments against the uniform's: mean 0, std pi / sqrt(3) and 1 / sqrt(3)), keeps the
+    height utility, and turns the paper code's start off; a non-boolean is refused."""
+    task = make("pendulum", random_start=True)
+    s = task.initial_state(20000, torch.Generator().manual_seed(1))
+    assert s[:, 0].abs().max() <= math.pi and s[:, 1].abs().max() <= 1.0
+    assert s.mean(0).abs().max() < 0.05
+    assert s[:, 0].std() == pytest.approx(math.pi / math.sqrt(3), rel=0.02)
+    assert s[:, 1].std() == pytest.approx(1 / math.sqrt(3), rel=0.02)
+    upright = torch.zeros(1, 2)
+    assert task.u(upright, torch.zeros(1, 1), torch.zeros(1, 2)).item() > 0.99  # height utility
+    assert task.describe()["random_start"] is True
+    fixed = make("pendulum", variant="paper_code", random_start=False)
+    assert torch.equal(fixed.initial_state(3), torch.zeros(3, 2))
+    with pytest.raises(TypeError, match="random_start"):
+        make("pendulum", random_start="yes")
+
+
 def test_rollout_is_differentiable_in_policy_parameters():
     task = make("linear")
     k = torch.tensor([0.3], requires_grad=True)
