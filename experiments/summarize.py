@@ -250,7 +250,7 @@ def summarize(path: str | Path) -> str:
         "| series | seeds | R_T (last) | V_T (last) | slope of R_T [95%] | robust J_r (last 3) "
         "| robust violation (last 3) | infeasible (last 5) | coverage | oracle robust J_r "
         "| oracle robust J_u / b | oracle feasible | binding gap | oracle beaten (episodes) "
-        "| seconds a run |",
+        "| episode seconds a run |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     audits, summaries = [], []
@@ -276,6 +276,10 @@ def summarize(path: str | Path) -> str:
         "evaluation noise; the binding gap (how far pi*'s robust reward lies below the best "
         "unconstrained candidate's; about 0 means the constraint is slack). "
         + oracle_provenance(summaries),
+        "",
+        "Episode seconds a run: the ledger's `seconds` summed over Algorithm 1's episodes "
+        "(play, plan and ledger); the warm-up, the plan made on its data and the oracle's "
+        "solve are not in it, so a run's wall time is longer.",
         "",
         "Lemma audits: episodes in which each lemma held / episodes checked (non-vacuous); "
         "vacuous rows (a right side at least the largest possible left side) cannot fail "
