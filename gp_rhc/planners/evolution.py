@@ -61,7 +61,7 @@ from gp_rhc.evolution import ESAscent, hallucinated_objective
 from gp_rhc.hallucination import CommonNoise, HallucinatedModel
 from gp_rhc.models.planning import SubsetPosterior
 from gp_rhc.planners.base import PlanningProblem
-from gp_rhc.planners.gradient import GradientPlayPlanner
+from gp_rhc.planners.gradient import LINE10_COLUMNS, GradientPlayPlanner
 from gp_rhc.solvers import floor_etas, select_restart, solve
 from gp_rhc.validation import require_bool, require_float, require_int
 
@@ -155,9 +155,7 @@ class EvolutionPlanner(GradientPlayPlanner):
             "line9_zero_gap",
             *(("line9_kept",) if keep_best else ()),
             *(("line9_eta_floored",) if eta_floor else ()),
-            "line10_iters",
-            "line10_L",
-            "plan_seconds",
+            *LINE10_COLUMNS,
         )
 
     def posterior(self, problem: PlanningProblem):

@@ -23,6 +23,8 @@ INIT_SCALE = 0.1  # the scale of the etas' random initial parameters
 TIE_METHODS = ("gradient", "oracle")  # how the tie-break's mean-model candidate is solved
 TIE_ETAS = ("line9", "mean")  # the etas the candidate is scored with (choices 61 and 64)
 TIE_COLUMNS = ("line9_tie_gap", "line9_tie_tol", "line9_tie_break")
+# the ledger columns of line 10 and the plan's time, which every planner on this base shares
+LINE10_COLUMNS = ("line10_iters", "line10_L", "plan_seconds")
 
 
 class GradientPlayPlanner:
@@ -58,14 +60,7 @@ class GradientPlayPlanner:
             Needs ``tie_break``.
     """
 
-    diagnostic_columns = (
-        "line9_iters",
-        "line9_L",
-        "line9_zero_gap",
-        "line10_iters",
-        "line10_L",
-        "plan_seconds",
-    )
+    diagnostic_columns = ("line9_iters", "line9_L", "line9_zero_gap", *LINE10_COLUMNS)
     # defaults for planners pickled before these options
     tie_iters, tie_carry, tie_method, tie_restarts, tie_etas = 0, False, "gradient", 0, "line9"
     candidate: tuple[BoxPolicy, BoxPolicy] | None = None  # carried across plans
