@@ -909,3 +909,46 @@ def test_an_unconstrained_run_scored_at_another_b_is_its_run_at_that_b(tmp_path)
     robust, V = scored(rhc, 2.0)
     assert robust.tolist() == pytest.approx(rhc.col("robust_violation").tolist(), abs=1e-12)
     assert V.tolist() == pytest.approx(rhc.col("V_T").tolist(), abs=1e-12)
+
+
+def test_the_ledger_check_replays_the_ledger_and_finds_what_a_weak_best_response_missed(
+    tmp_path, capsys
+):
+    """A run whose ledger best response is weak (no descent, one start and the box's
+    corners, no grid): the check's replay gives the recorded robust values exactly (the
+    ledger's noise and starts drawn again), and its stronger best response on that noise
+    goes below them, to a brute-force minimum over a 41 x 41 grid of the adversary's two
+    parameters (an upper bound on the true minimum; descent may go a little below it)."""
+    import copy
+    import itertools
+
+    from experiments.ledger_check import check_episode, ledger_draw, load_record, main
+    from gp_rhc.config import LedgerConfig, load_config
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import true_J
+    from gp_rhc.runner import run
+
+    weak = {"br_iters": 0, "br_restarts": 1, "grid_points": 0}
+    cfg = load_config("tests/fixtures/tiny.toml", b=0.5, episodes=1, ledger=weak)
+    out = tmp_path / "run"
+    run(cfg, out)
+    row = next(csv.DictReader((out / "episodes.csv").open()))
+    task = make(cfg.task, **cfg.task_options)
+    strong = LedgerConfig(eval_particles=4, br_iters=100, br_restarts=6, grid_points=0)
+    check = check_episode(task, cfg, out, row, strong)
+    for name in ("J_r", "J_u", "star_J_r", "star_J_u"):
+        assert check[f"replay_{name}"] == check[f"recorded_{name}"]
+    record = load_record(out, 1)
+    noise, _ = ledger_draw(task, cfg, record)
+    adversary = copy.deepcopy(record.adversary)
+    grid_min = [math.inf, math.inf]
+    with torch.no_grad():
+        for v in itertools.product(torch.linspace(-6, 6, 41).tolist(), repeat=2):
+            adversary.set_vector(torch.tensor(v, dtype=torch.float64))
+            values = [float(e.value) for e in true_J(task, record.policy, adversary, noise)]
+            grid_min = [min(m, x) for m, x in zip(grid_min, values, strict=True)]
+    for name, reference in zip(("J_r", "J_u"), grid_min, strict=True):
+        assert check[f"recorded_{name}"] - reference > 1e-3  # the weak ledger was wrong
+        assert -1e-3 < check[f"tighter_{name}"] - reference <= 1e-9
+    main([str(out), "--br-iters", "100", "--br-restarts", "6"])
+    assert "Replay against the recorded values: largest difference 0." in capsys.readouterr().out
