@@ -162,7 +162,7 @@ def report(checks: list[dict], b: float, strong) -> list[str]:
         f"Replay against the recorded values: largest difference {replay:.3g}.",
         f"Tighter against recorded: robust J_r down by up to {largest('J_r', 'tighter'):.3f}, "
         f"robust J_u by up to {largest('J_u', 'tighter'):.3f} (pi_t).",
-        f"Verdicts the tighter values change, of {len(checks)} episodes: "
+        f"Verdicts the tighter values change, in {len(checks)} episode(s) checked: "
         + ", ".join(f"{k} {v}" for k, v in changed.items())
         + ". The tighter values are upper bounds on the true minima: the check can show the "
         "ledger wrong, never right.",
