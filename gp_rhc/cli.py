@@ -105,6 +105,14 @@ def cmd_check(args: argparse.Namespace) -> int:
         except ValueError as err:
             print(f"gp-rhc check --grid: {err}", file=sys.stderr)
             return 2
+    if not cfg.ledger.oracle:  # the solve below can take long; say so before it starts
+        print(
+            f"gp-rhc check: {args.config} sets ledger.oracle = false, so its runs solve no "
+            f"pi*; check solves one anyway ({cfg.ledger.oracle_solves} x "
+            f"{cfg.ledger.oracle_restarts} starts x {cfg.ledger.oracle_iters} steps over "
+            f"H = {task.horizon})",
+            file=sys.stderr,
+        )
     t0 = time.perf_counter()
     s = oracle_summary(solve_oracle(task, cfg, b))
     k = s["oracle_solves"]

@@ -124,3 +124,16 @@ def test_check_grid_brackets_b_by_value_iteration(tmp_path, capsys):
     tiny.write_text((Path(__file__).parent / "fixtures" / "tiny.toml").read_text())
     assert main(["check", str(tiny), "--grid", "16"]) == 2
     assert "two-dimensional Pendulum" in capsys.readouterr().err
+
+
+def test_check_says_when_the_config_solves_no_oracle(tmp_path, capsys):
+    """`check` exists to solve pi*; on a config whose runs solve none it says so, with
+    the size of the solve it is about to make, and is silent where the runs use pi*."""
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(PENDULUM.format(b=0.0))
+    assert main(["check", str(cfg)]) == 0
+    assert "ledger.oracle = false" not in capsys.readouterr().err
+    cfg.write_text(PENDULUM.format(b=0.0) + "oracle = false\n")
+    assert main(["check", str(cfg)]) == 0
+    err = capsys.readouterr().err
+    assert "sets ledger.oracle = false" in err and "1 x 1 starts x 2 steps over H = 10" in err
