@@ -173,8 +173,18 @@ def report(checks: list[dict], b: float, strong) -> list[str]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a run folder (episodes.csv and played/)")
-    parser.add_argument("--br-iters", type=int, default=200)
-    parser.add_argument("--br-restarts", type=int, default=8)
+    parser.add_argument(
+        "--br-iters",
+        type=int,
+        default=200,
+        help="gradient steps of the stronger best response (default: 200)",
+    )
+    parser.add_argument(
+        "--br-restarts",
+        type=int,
+        default=8,
+        help="starts of the stronger best response (default: 8)",
+    )
     parser.add_argument("--episodes", type=int, nargs="*", help="default: every ended episode")
     args = parser.parse_args(argv)
     ledger = args.run / "episodes.csv"
