@@ -50,6 +50,14 @@ from gp_rhc.records import EpisodeRecord, record_path
 from gp_rhc.runner import load_pi_star, read_run_config, robust_values
 from gp_rhc.seeding import generator
 
+#: (value, its ledger column, whose: 0 pi_t and 1 the comparator, objective: 0 J_r and 1 J_u)
+VALUES = (
+    ("J_r", "robust_J_r", 0, 0),
+    ("J_u", "robust_J_u", 0, 1),
+    ("star_J_r", "oracle_J_r", 1, 0),
+    ("star_J_u", "oracle_J_u", 1, 1),
+)
+
 
 def load_record(folder: Path, t: int) -> EpisodeRecord:
     """Episode t's record (``played/``)."""
@@ -106,15 +114,14 @@ def check_episode(task, cfg, folder: Path, row: dict, strong) -> dict:
     replay = robust_values(task, policies, record.adversary, noise, cfg, state)
     strong_values = robust_values(task, policies, record.adversary, noise, stronger, state)
     out = {"episode": int(row["episode"])}
-    recorded = {"J_r": "robust_J_r", "J_u": "robust_J_u", "star_J_r": "oracle_J_r"}
-    recorded["star_J_u"] = "oracle_J_u"
-    for k, (name, column) in enumerate(recorded.items()):
-        who, g = divmod(k, 2)
-        have = who < len(policies)
+    for name, column, who, g in VALUES:
         out[f"recorded_{name}"] = float(row[column]) if row[column] else math.nan
-        out[f"replay_{name}"] = float(replay[who][g].value) if have else math.nan
-        tight = min(float(replay[who][g].value), float(strong_values[who][g].value))
-        out[f"tighter_{name}"] = tight if have else math.nan
+        if who < len(policies):
+            replayed = float(replay[who][g].value)
+            out[f"replay_{name}"] = replayed
+            out[f"tighter_{name}"] = min(replayed, float(strong_values[who][g].value))
+        else:  # no comparator: its values are unknown
+            out[f"replay_{name}"] = out[f"tighter_{name}"] = math.nan
     return out
 
 

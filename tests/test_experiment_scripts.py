@@ -952,3 +952,30 @@ def test_the_ledger_check_replays_the_ledger_and_finds_what_a_weak_best_response
         assert -1e-3 < check[f"tighter_{name}"] - reference <= 1e-9
     main([str(out), "--br-iters", "100", "--br-restarts", "6"])
     assert "Replay against the recorded values: largest difference 0." in capsys.readouterr().out
+
+
+def test_the_ledger_check_reads_a_run_without_an_oracle(tmp_path, capsys):
+    """A run with ``ledger.oracle = false`` has no comparator: pi_t is still checked
+    (the replay equals the record) and the comparator's values and regret are unknown
+    (NaN), not an error."""
+    from experiments.ledger_check import check_episode, main
+    from gp_rhc.config import LedgerConfig, load_config
+    from gp_rhc.envs import make
+    from gp_rhc.runner import run
+
+    ledger = {"oracle": False, "br_iters": 0, "br_restarts": 1, "grid_points": 0}
+    cfg = load_config("tests/fixtures/tiny.toml", b=0.5, episodes=1, ledger=ledger)
+    out = tmp_path / "run"
+    run(cfg, out)
+    row = next(csv.DictReader((out / "episodes.csv").open()))
+    assert row["comparator"] == ""
+    task = make(cfg.task, **cfg.task_options)
+    strong = LedgerConfig(eval_particles=4, br_iters=10, br_restarts=2, grid_points=0)
+    check = check_episode(task, cfg, out, row, strong)
+    for name in ("J_r", "J_u"):
+        assert check[f"replay_{name}"] == check[f"recorded_{name}"]
+        assert check[f"tighter_{name}"] <= check[f"recorded_{name}"]
+    for kind in ("recorded", "replay", "tighter"):
+        assert math.isnan(check[f"{kind}_star_J_r"]) and math.isnan(check[f"{kind}_star_J_u"])
+    main([str(out), "--br-iters", "10", "--br-restarts", "2"])
+    assert "| nan / nan | nan / nan | nan / nan |" in capsys.readouterr().out
