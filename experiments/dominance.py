@@ -46,7 +46,7 @@ from gp_rhc.integrity import config_hash, load_artifact
 from gp_rhc.oracles import FEASIBILITY_TOLERANCE, Oracle, polish_pi_star, score_candidates
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
-from gp_rhc.records import EpisodeRecord, record_path
+from gp_rhc.records import read_record
 from gp_rhc.solvers import best_responses
 
 
@@ -80,9 +80,10 @@ def collect(
     """
     data = load_runs(folder)
     setting, task, b = None, None, None
-    oracles, played = {}, []
+    oracles, played, hashes = {}, [], {}
     for run, rows in ((r.folder, r.rows) for r in data):
         cfg = read_run_config(run)
+        hashes[run] = config_hash(cfg.to_dict())
         here = (cfg.task, json.dumps(cfg.task_options, sort_keys=True), cfg.b)
         if setting is None:
             setting, task, b = here, make(cfg.task, **cfg.task_options), cfg.b
@@ -90,9 +91,7 @@ def collect(
             raise ValueError(f"{run}: task or b differs from {data[0].folder}; check one setting")
         records = []  # a run with ledger.oracle = false has no pi*: its agents only
         if cfg.ledger.oracle:
-            records.append(
-                load_artifact(run / "oracle.pt", "the oracle", config_hash(cfg.to_dict()))
-            )
+            records.append(load_artifact(run / "oracle.pt", "the oracle", hashes[run]))
         if run == data[0].folder:
             records += [load_artifact(path, "another pi*") for path in extra]
         for record in records:
@@ -108,8 +107,7 @@ def collect(
     played.sort(key=lambda x: -x[0])
     agents = list(oracles.values())
     for value, run, t in played[:top]:
-        path = record_path(run, t)
-        record = EpisodeRecord.from_json(json.loads(path.read_text()), str(path))
+        record = read_record(run, t, hashes[run])
         agents.append((f"{run.name} episode {t}", value, record.policy, False))
     return task, b, agents
 

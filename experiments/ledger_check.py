@@ -34,20 +34,19 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 import torch
 
-from gp_rhc.config import config_from_dict
+from gp_rhc.config import read_run_config
 from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
-from gp_rhc.integrity import IntegrityError
+from gp_rhc.integrity import IntegrityError, config_hash
 from gp_rhc.metrics import instantaneous_regret, violation
 from gp_rhc.oracles import FEASIBILITY_TOLERANCE
-from gp_rhc.records import EpisodeRecord, record_path
-from gp_rhc.runner import load_pi_star, read_run_config, robust_values
+from gp_rhc.records import EpisodeRecord, read_record
+from gp_rhc.runner import load_pi_star, robust_values
 from gp_rhc.seeding import generator
 
 #: (value, its ledger column, whose: 0 pi_t and 1 the comparator, objective: 0 J_r and 1 J_u)
@@ -59,10 +58,9 @@ VALUES = (
 )
 
 
-def load_record(folder: Path, t: int) -> EpisodeRecord:
-    """Episode t's record (``played/``)."""
-    path = record_path(folder, t)
-    return EpisodeRecord.from_json(json.loads(path.read_text()), str(path))
+def load_record(folder: Path, cfg, t: int) -> EpisodeRecord:
+    """Episode t's record (``played/``), checked to be of the run ``cfg`` and episode t."""
+    return read_record(folder, t, config_hash(cfg.to_dict()))
 
 
 def ledger_draw(task, cfg, record: EpisodeRecord) -> tuple[CommonNoise, torch.Tensor]:
@@ -93,7 +91,7 @@ def comparator_of(folder: Path, task, cfg, source: str):
     if not source:
         return None
     if source.startswith("played, episode "):
-        return load_record(folder, int(source.rsplit(" ", 1)[1])).policy
+        return load_record(folder, cfg, int(source.rsplit(" ", 1)[1])).policy
     return load_pi_star(folder, task, cfg)
 
 
@@ -106,7 +104,7 @@ def check_episode(task, cfg, folder: Path, row: dict, strong) -> dict:
         {"episode", and per value ("J_r", "J_u", "star_J_r", "star_J_u") the keys
         "recorded_<v>", "replay_<v>", "tighter_<v>"} (comparator values NaN without one).
     """
-    record = load_record(folder, int(row["episode"]))
+    record = load_record(folder, cfg, int(row["episode"]))
     star = comparator_of(folder, task, cfg, row["comparator"])
     policies = [record.policy] + ([] if star is None else [star])
     noise, state = ledger_draw(task, cfg, record)
@@ -197,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     ledger = args.run / "episodes.csv"
     if not ledger.exists():
         parser.error(f"{args.run} holds no episodes.csv: not a run folder, or no episode ended")
-    cfg = config_from_dict(read_run_config(args.run))
+    cfg = read_run_config(args.run)
     task = make(cfg.task, **cfg.task_options)
     b = task.b if cfg.b is None else cfg.b
     rows = list(csv.DictReader(ledger.open()))

@@ -191,33 +191,36 @@ def write_record(run_dir: Path, record: EpisodeRecord) -> Path:
     return path
 
 
-def read_records(run_dir: Path, episodes: int, config_hash: str) -> list[EpisodeRecord]:
-    """The records of episodes 1..``episodes`` of a run, each checked to be of the run
-    ``config_hash`` and of its episode.
+def read_record(run_dir: Path, t: int, config_hash: str) -> EpisodeRecord:
+    """Episode ``t``'s record of a run, checked to be of the run ``config_hash`` and of
+    its episode.
 
     Raises:
-        FileNotFoundError: a record is missing (the message names it).
-        IntegrityError: a record is unreadable, of another run, or of another episode.
+        FileNotFoundError: the record is missing (the message names it).
+        IntegrityError: the record is unreadable, of another run, or of another episode.
     """
-    out = []
-    for t in range(1, episodes + 1):
-        path = record_path(run_dir, t)
-        if not path.exists():
-            raise FileNotFoundError(
-                f"{path} is missing: audit a run made by this version of gp-rhc (runs write "
-                "played/episode_XXXX.json), or rerun it"
-            )
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, ValueError) as err:
-            raise IntegrityError(f"{path} is not readable JSON ({err}); rerun the run") from None
-        record = EpisodeRecord.from_json(data, str(path))
-        if record.config_hash != config_hash:
-            raise IntegrityError(f"{path} belongs to another config than its run folder")
-        if record.episode != t:
-            raise IntegrityError(f"{path} records episode {record.episode}, not {t}")
-        out.append(record)
-    return out
+    path = record_path(run_dir, t)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} is missing: audit a run made by this version of gp-rhc (runs write "
+            "played/episode_XXXX.json), or rerun it"
+        )
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise IntegrityError(f"{path} is not readable JSON ({err}); rerun the run") from None
+    record = EpisodeRecord.from_json(data, str(path))
+    if record.config_hash != config_hash:
+        raise IntegrityError(f"{path} belongs to another config than its run folder")
+    if record.episode != t:
+        raise IntegrityError(f"{path} records episode {record.episode}, not {t}")
+    return record
+
+
+def read_records(run_dir: Path, episodes: int, config_hash: str) -> list[EpisodeRecord]:
+    """The records of episodes 1..``episodes`` of a run, each read by
+    [`read_record`][gp_rhc.records.read_record] (its checks and errors)."""
+    return [read_record(run_dir, t, config_hash) for t in range(1, episodes + 1)]
 
 
 def warmup_path(run_dir: Path) -> Path:

@@ -938,7 +938,7 @@ def test_the_ledger_check_replays_the_ledger_and_finds_what_a_weak_best_response
     check = check_episode(task, cfg, out, row, strong)
     for name in ("J_r", "J_u", "star_J_r", "star_J_u"):
         assert check[f"replay_{name}"] == check[f"recorded_{name}"]
-    record = load_record(out, 1)
+    record = load_record(out, cfg, 1)
     noise, _ = ledger_draw(task, cfg, record)
     adversary = copy.deepcopy(record.adversary)
     grid_min = [math.inf, math.inf]
