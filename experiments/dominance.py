@@ -8,7 +8,8 @@ results folder (all its runs, ranked by their recorded robust J_r) and each dist
 of the folder (the runs' ``oracle.pt``), by best responses of ``br_iters`` steps and
 ``br_restarts`` starts on one fresh draw of ``particles`` noise sequences: the same
 sequences and starts for every agent. pi* **dominates** when no agent that is robustly
-feasible on this draw has a larger robust J_r than the best pi*.
+feasible on this draw has a larger robust J_r than the best pi* feasible on it; where no
+pi* meets b on the draw the verdict is "unknown" (an infeasible pi* is no comparator).
 
 Where pi* does not dominate, ``--polish ROUNDS`` solves it again **from the agents of the
 check** (theory/README.md choice 69): the best of them by the oracle's rule (feasible and
@@ -208,18 +209,26 @@ def held_out_choice(task, b: float, solves: list[Oracle], args) -> Oracle:
     )
 
 
-def contenders(scored: list[Scored]) -> tuple[Scored, Scored | None]:
-    """The best pi* and the best played agent feasible on this draw (None when none is),
-    each by robust J_r: the two that ``verdict`` and ``margin_se`` compare."""
-    star = max((s for s in scored if s.is_oracle), key=lambda s: s.robust_reward)
-    rivals = [s for s in scored if not s.is_oracle and s.feasible]
-    return star, max(rivals, key=lambda s: s.robust_reward, default=None)
+def contenders(scored: list[Scored]) -> tuple[Scored | None, Scored | None]:
+    """The best pi* and the best played agent, each among those feasible on this draw and
+    by robust J_r (None where none is): the two that ``verdict`` and ``margin_se``
+    compare. A pi* that misses b is no comparator (the oracle's rule), whatever its
+    reward."""
+
+    def best(agents):
+        return max((s for s in agents if s.feasible), key=lambda s: s.robust_reward, default=None)
+
+    return best(s for s in scored if s.is_oracle), best(s for s in scored if not s.is_oracle)
 
 
-def verdict(scored: list[Scored]) -> tuple[bool, float]:
-    """(pi* dominates, margin): the margin is the best pi*'s robust J_r minus the largest
-    robust J_r of a played agent feasible on this draw (inf when none is)."""
+def verdict(scored: list[Scored]) -> tuple[bool | None, float]:
+    """(pi* dominates, margin): the margin is the best feasible pi*'s robust J_r minus the
+    largest robust J_r of a played agent feasible on this draw (inf when none is). Where no
+    pi* is feasible on this draw, (None, nan): unknown, since an infeasible pi* dominates
+    nothing."""
     star, rival = contenders(scored)
+    if star is None:
+        return None, float("nan")
     margin = star.robust_reward - (rival.robust_reward if rival else -float("inf"))
     return margin >= 0, margin
 
@@ -228,9 +237,9 @@ def margin_se(scored: list[Scored]) -> float:
     """The paired standard error of ``verdict``'s margin: of the mean over the draw's
     sequences of (best pi*'s J_r - the best feasible rival's J_r), each against its own
     best response. Common noise makes it far smaller than either value's own error; NaN
-    when no played agent is feasible or the samples are missing."""
+    when no pi* or no played agent is feasible or the samples are missing."""
     star, rival = contenders(scored)
-    if rival is None or star.samples is None or rival.samples is None:
+    if star is None or rival is None or star.samples is None or rival.samples is None:
         return float("nan")
     diff = star.samples - rival.samples
     return float(diff.std() / math.sqrt(diff.numel()))
@@ -267,6 +276,13 @@ def main(argv: list[str] | None = None) -> None:
             "draw, where the polish's answer was compared with its start (the start is kept "
             'where the source does not end in ", polished")'
         )
+        if not o.feasible:
+            print(
+                f"warning: this pi* is not robustly feasible {args.margin:g} standard errors "
+                f"above b = {b} on the held-out draw (robust J_u {U:.4f}): no pi* with that "
+                "margin was found, and a run given it records oracle_feasible = False "
+                "wherever it misses b"
+            )
         print(f"[ledger]\noracle_policy = {[float(v) for v in o.policy.vector()]}\n")
         agents.append(("pi* (the polish)", R, o.policy, True))
         seed = args.seed + 4  # the verdict on a draw neither the check nor the polish used
@@ -279,12 +295,20 @@ def main(argv: list[str] | None = None) -> None:
             f"{s.robust_utility:.4f} | {'yes' if s.feasible else 'no'} |"
         )
     dominates, margin = verdict(scored)
+    draw = f"b = {b}; {args.particles} noise sequences, best responses {args.br_iters} x "
+    draw += str(args.br_restarts)
+    if dominates is None:
+        best = max(s.robust_utility for s in scored if s.is_oracle)
+        print(
+            f"\npi* dominates: unknown (no pi* is robustly feasible on this draw: the "
+            f"largest robust J_u of a pi* is {best:.4f}; {draw})"
+        )
+        return
     se = margin_se(scored)
     tie = "; within 2 of them: a tie at this draw's resolution" if abs(margin) < 2 * se else ""
     print(
         f"\npi* dominates: {'yes' if dominates else 'no'} (margin {margin:.4g}, paired "
-        f"standard error {se:.2g}{tie}; b = {b}; {args.particles} noise sequences, best "
-        f"responses {args.br_iters} x {args.br_restarts})"
+        f"standard error {se:.2g}{tie}; {draw})"
     )
 
 

@@ -235,6 +235,12 @@ def test_dominance_verdicts_where_solved_by_hand():
     assert verdict([star, better_infeasible, worse]) == (True, pytest.approx(0.1))
     assert verdict([star, Scored("c", 3.1, 3.1, 2.5, True, False)]) == (False, pytest.approx(-0.1))
     assert verdict([star, better_infeasible]) == (True, float("inf"))
+    # a pi* that misses b is no comparator: the richer infeasible pi* is passed over, and
+    # with no feasible pi* the verdict is unknown, not "dominates"
+    richer_infeasible_star = Scored("pi* 2", 3.5, 3.5, 1.0, False, True)
+    assert verdict([richer_infeasible_star, star, worse]) == (True, pytest.approx(0.1))
+    dominates, margin = verdict([richer_infeasible_star, worse])
+    assert dominates is None and math.isnan(margin)
 
 
 def test_the_dominance_margin_has_a_paired_standard_error_solved_by_hand():
@@ -276,7 +282,11 @@ def test_dominance_scores_every_agent_on_one_draw(tmp_path):
     scored = rescore(task, b, agents, particles=4, iters=10, restarts=2, seed=0)
     assert scored[0].robust_reward == scored[1].robust_reward
     assert scored[0].robust_utility == scored[1].robust_utility
-    assert verdict(scored)[1] == (0.0 if scored[1].feasible else float("inf"))
+    dominates, margin = verdict(scored)
+    if scored[1].feasible:
+        assert (dominates, margin) == (True, 0.0)
+    else:  # the copy is as infeasible as the agent: no pi* to compare
+        assert dominates is None and math.isnan(margin)
     # each agent's samples are its J_r against its own best response on the same draw
     for s in scored:
         assert s.samples.shape == (4,)
@@ -605,6 +615,29 @@ def test_dominance_makes_the_first_pi_star_from_runs_without_one(tmp_path, capsy
     assert "pi* polished from 'best of the dominance check: run episode" in printed
     assert "oracle_policy = [" in printed and "| pi* (the polish) |" in printed
     assert printed.count("| run episode ") == 3
+
+
+def test_dominance_says_unknown_where_no_pi_star_meets_b(tmp_path, capsys):
+    """A tiny run at b = H = 5 (u = 1 in every step), which no agent meets: its pi* is
+    the least infeasible candidate. The check does not call that pi* dominant (no feasible rival would give
+    margin inf), and a polish of it warns before printing its config line."""
+    from experiments.dominance import main
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    out = tmp_path / "sweep" / "run"
+    run(load_config("tests/fixtures/tiny.toml", b=5.0, episodes=2), out)
+    assert not torch.load(out / "oracle.pt", weights_only=False)["feasible"]
+    flags = "--particles 8 --br-iters 10 --br-restarts 2 --candidates 4 --top 3"
+    main([str(tmp_path / "sweep"), *flags.split()])
+    printed = capsys.readouterr().out
+    assert "pi* dominates: unknown (no pi* is robustly feasible on this draw" in printed
+    assert "pi* dominates: yes" not in printed
+    main([str(tmp_path / "sweep"), "--polish", "1", *flags.split()])
+    printed = capsys.readouterr().out
+    warning = printed.index("warning: this pi* is not robustly feasible 2 standard errors")
+    assert warning < printed.index("oracle_policy = [")
+    assert "pi* dominates: unknown" in printed
 
 
 def test_dominance_polish_keeps_its_start_where_the_answer_loses_on_a_held_out_draw(
