@@ -619,8 +619,9 @@ def test_dominance_makes_the_first_pi_star_from_runs_without_one(tmp_path, capsy
 
 def test_dominance_says_unknown_where_no_pi_star_meets_b(tmp_path, capsys):
     """A tiny run at b = H = 5 (u = 1 in every step), which no agent meets: its pi* is
-    the least infeasible candidate. The check does not call that pi* dominant (no feasible rival would give
-    margin inf), and a polish of it warns before printing its config line."""
+    the least infeasible candidate. The check does not call that pi* dominant (no
+    feasible rival would give margin inf), and a polish of it warns before printing its
+    config line."""
     from experiments.dominance import main
     from gp_rhc.config import load_config
     from gp_rhc.runner import run
