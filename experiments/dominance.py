@@ -262,6 +262,12 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     task, b, agents = collect(args.folder, args.top, args.oracle)
+    if not agents:
+        parser.error(
+            f"{args.folder}: no pi* and no played agent recorded robustly feasible at b = "
+            f"{b}, so there is nothing to check or to polish from; add runs that meet b, or "
+            "pass --oracle PI_STAR.pt"
+        )
     if not args.polish and not any(is_oracle for *_, is_oracle in agents):
         parser.error(
             f"{args.folder}: no pi* to check (its runs have ledger.oracle = false and no "

@@ -617,6 +617,22 @@ def test_dominance_makes_the_first_pi_star_from_runs_without_one(tmp_path, capsy
     assert printed.count("| run episode ") == 3
 
 
+def test_dominance_refuses_runs_with_no_pi_star_and_no_feasible_agent(tmp_path, capsys):
+    """Runs without an oracle at b = H = 5, which no played agent meets: nothing to check
+    or polish from, so a usage error that names b and the way out, not an IndexError."""
+    from experiments.dominance import main
+    from gp_rhc.config import load_config
+    from gp_rhc.runner import run
+
+    cfg = load_config("tests/fixtures/tiny.toml", b=5.0, episodes=2, ledger={"oracle": False})
+    run(cfg, tmp_path / "sweep" / "run")
+    with pytest.raises(SystemExit) as exit_:
+        main([str(tmp_path / "sweep"), "--polish", "1", "--particles", "8"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "no played agent recorded robustly feasible at b = 5.0" in err and "--oracle" in err
+
+
 def test_dominance_says_unknown_where_no_pi_star_meets_b(tmp_path, capsys):
     """A tiny run at b = H = 5 (u = 1 in every step), which no agent meets: its pi* is
     the least infeasible candidate. The check does not call that pi* dominant (no
