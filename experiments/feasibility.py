@@ -15,11 +15,14 @@ the process noise off, the mean over the experiment's start distribution of
 - the **fixed-adversary value** against an affine adversary of the speed alone (a
   member of the affine class the ledger's best responses search): max over all agent
   policies, an upper bound on every agent's robust value against that class. A b above
-  it is infeasible in every agent class. Two such adversaries: abar = -tanh(10 thdot) on
-  both components (pushes against the motion), and the tightest of the speed-only
-  family found by ``tightest_speed_adversary`` (a weight grid, then Nelder-Mead over
-  the two weights and biases, at half the smallest grid); the verdict takes the smaller
-  bound;
+  it is infeasible in every agent class. Three such adversaries: abar = 0 (no push),
+  abar = -tanh(10 thdot) on both components (pushes against the motion), and the
+  tightest of the speed-only family found by ``tightest_speed_adversary`` (a weight
+  grid, then Nelder-Mead over the two weights and biases, at half the smallest grid);
+  the verdict takes the smallest bound. The zero adversary's is the largest; it is the
+  one that bounds the published observation attack too (task ``pendulum_observation``,
+  whose zero shift is this task's zero push to the bit): no agent's robust J_u against
+  that attack exceeds the best Markov agent's J_u on the unattacked pendulum;
 
 each at several grid sizes (the change under refinement is the discretisation's error),
 then the verdict on b.
@@ -75,6 +78,7 @@ def rows(
             out.append((f"game, {objective}", label, points, v.expected(task), s))
         (tight, _), search = timed(tightest_speed_adversary, task, objective, grids[0] // 2)
         adversaries = {
+            "zero (no push)": speed_adversary(task),  # bounds the observation attack too
             "-tanh(10 thdot)": speed_adversary(task, weight=-10.0),  # against the motion
             f"tightest speed-only ({search:.0f} s search)": tight,
         }

@@ -3,6 +3,7 @@
 import csv
 import math
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -1029,3 +1030,54 @@ def test_the_ledger_check_reads_a_run_without_an_oracle(tmp_path, capsys):
         assert math.isnan(check[f"{kind}_star_J_r"]) and math.isnan(check[f"{kind}_star_J_u"])
     main([str(out), "--br-iters", "10", "--br-restarts", "2"])
     assert "| nan / nan | nan / nan | nan / nan |" in capsys.readouterr().out
+
+
+def test_max_utility_climbs_j_u_where_reward_and_utility_disagree(tmp_path, capsys):
+    """The 5-step RKHS world with its hazard on the goal: the agent of largest robust J_r
+    has robust J_u 0.80 on the grid, the agent of largest J_u 2.16. The J_u-first search
+    from the initial agent (J_u 0.98) must reach the exact grid's max_pi min_pibar J_u on
+    the held-out draw (a search that climbed J_r would end near 0.8), and the polish at
+    b = 1.5 must raise robust J_r with J_u kept above b."""
+    from experiments.max_utility import main
+    from gp_rhc.envs import make
+    from gp_rhc.hallucination import CommonNoise
+    from gp_rhc.oracles import grid_solution, parameter_grid
+    from gp_rhc.policies import adversary_policy, agent_policy
+
+    config = tmp_path / "conflict.toml"
+    tiny = Path("tests/fixtures/tiny.toml").resolve()
+    config.write_text(f'base = "{tiny}"\n\n[task_options]\nhorizon = 5\nhazard = 0.5\n')
+    flags = "--rounds 8 --candidates 4 --particles 8 --br-iters 20 --br-restarts 2"
+    out = main([str(config), *flags.split(), "--b", "1.5", "--polish", "4"])
+    task = make("rkhs", horizon=5, hazard=0.5)
+    policy, adversary = agent_policy(task), adversary_policy(task)
+    held_out = CommonNoise.draw(task, 8, torch.Generator().manual_seed(2))  # --seed 0 + 2
+    values = torch.linspace(-4.0, 4.0, 17, dtype=torch.float64)
+    grid = grid_solution(
+        task,
+        policy,
+        adversary,
+        parameter_grid(policy, values),
+        parameter_grid(adversary, values),
+        held_out,
+    )
+    best_u = float(grid.robust_utility.max())
+    assert abs(best_u - 2.158) < 0.01  # the world is the one the docstring describes
+    start_u, answer_u = float(out["start"][1].value), float(out["answer"][1].value)
+    assert start_u < 1.1 and abs(answer_u - best_u) < 0.05
+    lo, hi = out["window"]
+    assert lo == start_u and hi == answer_u - 2 * float(out["answer"][1].se)
+    _, (r, u) = out["pi_star"]
+    assert float(u.value) >= 1.5 and float(r.value) > float(out["answer"][0].value) + 0.05
+    printed = capsys.readouterr().out
+    assert f"b in ({lo:.2f}, {hi:.2f}] binds for the start" in printed
+    assert "oracle_policy = [" in printed and "warning" not in printed
+
+
+def test_max_utility_refuses_a_threshold_outside_zero_to_h(capsys):
+    from experiments.max_utility import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["tests/fixtures/tiny.toml", "--b", "6"])
+    assert exit_.value.code == 2
+    assert "--b 6.0: a threshold on J_u lies in [0, H = 5]" in capsys.readouterr().err

@@ -177,3 +177,27 @@ def test_the_observation_attack_agent_sees_only_the_observation():
     assert torch.equal(pi(s), pi(t))
     with pytest.raises(ValueError, match="observes state components"):
         agent_policy(task, "mlp")
+
+
+def test_the_observation_attack_with_no_shift_is_the_paper_code_pendulum_with_no_push():
+    """What bounds the observation attack's robust J_u (experiments/feasibility.py's zero
+    adversary): with the shift at 0 the agent sees the true state, and every return is
+    the paper-code Pendulum's with the push at 0, to the bit."""
+    from gp_rhc.hallucination import CommonNoise, rollout_sums, true_step
+    from gp_rhc.policies import adversary_policy, agent_policy
+
+    obs = make("pendulum_observation", smooth_cost=True)
+    pushed = make("pendulum", variant="paper_code", smooth_cost=True)
+    agent = agent_policy(obs).randomize(torch.Generator().manual_seed(0))
+    same = agent_policy(pushed)
+    same.set_vector(agent.vector())
+    noise = CommonNoise.draw(obs, 16, torch.Generator().manual_seed(1))
+    true_part = CommonNoise(noise.s0[:, 2:].clone(), noise.steps[:, :, 2:].clone())
+    with torch.no_grad():
+        shifted = rollout_sums(obs, agent, adversary_policy(obs), true_step(obs, noise), noise)
+        plain = rollout_sums(
+            pushed, same, adversary_policy(pushed), true_step(pushed, true_part), true_part
+        )
+    assert float(plain[1].mean()) > 10.0  # some steps near the top: the utility is read
+    for a, b in zip(shifted, plain, strict=True):
+        assert torch.equal(a, b)
