@@ -14,10 +14,12 @@ every candidate misses b and the oracle's rule keeps the one of largest robust J
 choice 73). The search fits its own draw, so the start and the answer are scored again
 on a draw of their own, and the thresholds
 
-    J_u(start) < b <= J_u(answer) - margin se(answer)
+    J_u(start) + margin se(start) < b <= J_u(answer) - margin se(answer)
 
-(robust values on that draw) are the ones the start misses and the answer meets: they
-bind for the start, the agent of largest robust reward known, and are met by the answer.
+(robust values on that draw, ``--margin`` standard errors on either side, so that a
+fresh draw is unlikely to reverse either verdict) are the ones the start misses and the
+answer meets: they bind for the start, the agent of largest robust reward known, and
+are met by the answer.
 The start's robust reward is no proof that no other agent earns more within b: "binds"
 is relative to the agents known. With ``--b B`` the answer is then polished for eqn:opt
 at b = B (robust J_r up, J_u kept ``--margin`` standard errors above B; ``--polish``
@@ -25,7 +27,9 @@ rounds, on another draw) and printed as the ``oracle_policy = [...]`` line of a 
 
 Run: ``python experiments/max_utility.py CONFIG [--rounds 12] [--candidates 6]
 [--particles 32] [--br-iters 60] [--br-restarts 4] [--step 0.5] [--margin 2] [--seed 0]
-[--b B --polish 6]`` (the paper-code Pendulum, fast config: about a minute a round of 6
+[--b B --polish 6] [--ledger-draws K]`` (``--ledger-draws``: both agents' robust J_u on
+K draws of the config's own ledger protocol, to show how far one run's reading moves; the
+paper-code Pendulum, fast config: about a minute a round of 6
 candidates on one core).
 """
 
@@ -106,9 +110,25 @@ def max_utility_search(task, start, noise: CommonNoise, args, gen) -> Oracle:
 
 
 def binding_window(start_u: Estimate, answer_u: Estimate, margin: float) -> tuple[float, float]:
-    """(lo, hi): the thresholds lo < b <= hi miss the start's robust J_u and are met by
-    the answer's with ``margin`` standard errors to spare; empty where lo >= hi."""
-    return float(start_u.value), float(answer_u.value) - margin * float(answer_u.se)
+    """(lo, hi): the thresholds lo < b <= hi are above the start's robust J_u and below
+    the answer's, each by ``margin`` standard errors; empty where lo >= hi."""
+    lo = float(start_u.value) + margin * float(start_u.se)
+    return lo, float(answer_u.value) - margin * float(answer_u.se)
+
+
+def ledger_spread(task, cfg, policies: list, draws: int, seed: int) -> torch.Tensor:
+    """Robust J_u of each of ``policies`` on ``draws`` independent draws of the ledger's
+    own protocol (``ledger.eval_particles`` sequences, best responses of
+    ``ledger.br_iters`` steps and ``ledger.br_restarts`` starts): how far the value a run's
+    ledger reads for one agent moves from draw to draw, [draws, len(policies)]."""
+    protocol = argparse.Namespace(br_iters=cfg.ledger.br_iters, br_restarts=cfg.ledger.br_restarts)
+    rows = []
+    for d in range(draws):
+        gen = torch.Generator().manual_seed(seed + 1000 + 2 * d)
+        noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
+        values = robust_values(task, policies, noise, protocol, seed + 1000 + 2 * d)
+        rows.append([float(u.value) for _, u in values])
+    return torch.tensor(rows, dtype=torch.float64)
 
 
 def constrained_polish(task, answer, b: float, args) -> Oracle:
@@ -162,6 +182,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws")
     parser.add_argument("--b", type=float, default=None, help="polish the answer for this b")
     parser.add_argument("--polish", type=int, default=6, help="rounds of the polish at --b")
+    parser.add_argument(
+        "--ledger-draws", type=int, default=0, help="score both on this many ledger draws too"
+    )
     args = parser.parse_args(argv)
     for key in ("rounds", "candidates", "particles", "br_iters", "br_restarts"):
         if getattr(args, key) < 1:
@@ -187,11 +210,25 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"b in ({lo:.2f}, {hi:.2f}] binds for the start and is met by the answer")
     else:
         print(
-            f"no b binds for the start and is met by the answer: the answer's robust J_u "
-            f"less {args.margin:g} se ({hi:.2f}) is not above the start's ({lo:.2f})"
+            f"no b binds for the start and is met by the answer, {args.margin:g} se from "
+            f"each: the answer's robust J_u less {args.margin:g} se ({hi:.2f}) is not above "
+            f"the start's plus {args.margin:g} se ({lo:.2f})"
         )
     print("J_u-first answer: oracle_policy = " + str(answer.policy.vector().tolist()))
     result = {"start": values[0], "answer": values[1], "window": (lo, hi), "pi_star": None}
+    if args.ledger_draws:
+        spread = ledger_spread(task, cfg, [start, answer.policy], args.ledger_draws, args.seed)
+        print(
+            f"robust J_u on {args.ledger_draws} draws of the ledger's protocol "
+            f"({cfg.ledger.eval_particles} sequences, best responses of "
+            f"{cfg.ledger.br_iters} x {cfg.ledger.br_restarts}): mean, sd, min, max"
+        )
+        for name, column in zip(("start", "J_u-first answer"), spread.T, strict=True):
+            print(
+                f"{name:<22} {float(column.mean()):9.2f} {float(column.std()):6.2f} "
+                f"{float(column.min()):9.2f} {float(column.max()):9.2f}"
+            )
+        result["ledger_spread"] = spread
     if args.b is not None:
         star = constrained_polish(task, answer.policy, args.b, args)
         check = robust_values(task, [star.policy], held_out, args, args.seed + 2)[0]

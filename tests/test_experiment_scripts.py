@@ -1048,7 +1048,7 @@ def test_max_utility_climbs_j_u_where_reward_and_utility_disagree(tmp_path, caps
     tiny = Path("tests/fixtures/tiny.toml").resolve()
     config.write_text(f'base = "{tiny}"\n\n[task_options]\nhorizon = 5\nhazard = 0.5\n')
     flags = "--rounds 8 --candidates 4 --particles 8 --br-iters 20 --br-restarts 2"
-    out = main([str(config), *flags.split(), "--b", "1.5", "--polish", "4"])
+    out = main([str(config), *flags.split(), "--b", "1.5", "--polish", "4", "--ledger-draws", "3"])
     task = make("rkhs", horizon=5, hazard=0.5)
     policy, adversary = agent_policy(task), adversary_policy(task)
     held_out = CommonNoise.draw(task, 8, torch.Generator().manual_seed(2))  # --seed 0 + 2
@@ -1066,11 +1066,16 @@ def test_max_utility_climbs_j_u_where_reward_and_utility_disagree(tmp_path, caps
     start_u, answer_u = float(out["start"][1].value), float(out["answer"][1].value)
     assert start_u < 1.1 and abs(answer_u - best_u) < 0.05
     lo, hi = out["window"]
-    assert lo == start_u and hi == answer_u - 2 * float(out["answer"][1].se)
+    assert lo == start_u + 2 * float(out["start"][1].se)
+    assert hi == answer_u - 2 * float(out["answer"][1].se)
     _, (r, u) = out["pi_star"]
     assert float(u.value) >= 1.5 and float(r.value) > float(out["answer"][0].value) + 0.05
+    spread = out["ledger_spread"]  # [3 draws, start and answer] on 4 sequences each
+    assert spread.shape == (3, 2) and len(set(spread[:, 0].tolist())) == 3
+    assert (spread[:, 1] > spread[:, 0]).all()  # far apart beside the draws' spread
     printed = capsys.readouterr().out
     assert f"b in ({lo:.2f}, {hi:.2f}] binds for the start" in printed
+    assert "robust J_u on 3 draws of the ledger's protocol (4 sequences" in printed
     assert "oracle_policy = [" in printed and "warning" not in printed
 
 
