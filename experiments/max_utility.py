@@ -19,7 +19,9 @@ on a draw of their own, and the thresholds
 (robust values on that draw, ``--margin`` standard errors on either side, so that a
 fresh draw is unlikely to reverse either verdict) are the ones the start misses and the
 answer meets: they bind for the start, the agent of largest robust reward known, and
-are met by the answer.
+are met by the answer. Where the answer's robust reward is not below the start's, the
+answer is the better reward agent too, and no b binds for the agents known; the script
+says so instead.
 The start's robust reward is no proof that no other agent earns more within b: "binds"
 is relative to the agents known. With ``--b B`` the answer is then polished for eqn:opt
 at b = B (robust J_r up, J_u kept ``--margin`` standard errors above B; ``--polish``
@@ -186,9 +188,11 @@ def main(argv: list[str] | None = None) -> dict:
         "--ledger-draws", type=int, default=0, help="score both on this many ledger draws too"
     )
     args = parser.parse_args(argv)
-    for key in ("rounds", "candidates", "particles", "br_iters", "br_restarts"):
+    for key in ("candidates", "particles", "br_iters", "br_restarts"):
         if getattr(args, key) < 1:
             parser.error(f"--{key.replace('_', '-')} must be at least 1")
+    if args.rounds < 0 or args.ledger_draws < 0:
+        parser.error("--rounds and --ledger-draws must be at least 0 (--rounds 0 scores the start)")
     if args.step <= 0 or args.margin < 0:
         parser.error("--step must be > 0 and --margin >= 0")
     cfg = load_config(args.config)
@@ -206,7 +210,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'agent':<22} {'robust J_r':>9} {'se':>6} {'robust J_u':>9} {'se':>6}")
     print(_row("start", values[0]))
     print(_row("J_u-first answer", values[1]))
-    if lo < hi:
+    start_r, answer_r = float(values[0][0].value), float(values[1][0].value)
+    if answer_r >= start_r:
+        print(
+            f"no b binds for the agents known: the answer's robust J_r ({answer_r:.2f}) is "
+            f"not below the start's ({start_r:.2f}), so the answer is the better reward "
+            f"agent too, and no b that it meets binds"
+        )
+    elif lo < hi:
         print(f"b in ({lo:.2f}, {hi:.2f}] binds for the start and is met by the answer")
     else:
         print(

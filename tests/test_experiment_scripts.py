@@ -1079,6 +1079,20 @@ def test_max_utility_climbs_j_u_where_reward_and_utility_disagree(tmp_path, caps
     assert "oracle_policy = [" in printed and "warning" not in printed
 
 
+def test_max_utility_says_no_b_binds_where_the_answer_earns_more_reward_too(capsys):
+    """The tiny world's hazard lies away from its goal: the J_u-first answer raises robust
+    J_r too (2.79 to 3.15 on the held-out draw), so it is the better reward agent as
+    well, and a window of thresholds is no binding constraint."""
+    from experiments.max_utility import main
+
+    flags = "--rounds 8 --candidates 4 --particles 8 --br-iters 20 --br-restarts 2"
+    out = main(["tests/fixtures/tiny.toml", *flags.split()])
+    assert float(out["answer"][0].value) > float(out["start"][0].value) + 0.2
+    printed = capsys.readouterr().out
+    assert "no b binds for the agents known: the answer's robust J_r" in printed
+    assert "binds for the start" not in printed
+
+
 def test_max_utility_refuses_a_threshold_outside_zero_to_h(capsys):
     from experiments.max_utility import main
 
