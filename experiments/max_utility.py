@@ -166,6 +166,26 @@ def constrained_polish(task, answer, b: float, args) -> Oracle:
     )
 
 
+def verdict_line(values, lo: float, hi: float, margin: float) -> str:
+    """What the window says: thresholds that bind for the start and are met by the
+    answer, or why there are none (the answer earns more robust reward too, or the window
+    is empty). ``values``: [(J_r, J_u)] of the start and the answer on the held-out draw."""
+    start_r, answer_r = float(values[0][0].value), float(values[1][0].value)
+    if answer_r >= start_r:
+        return (
+            f"no b binds for the agents known: the answer's robust J_r ({answer_r:.2f}) is "
+            f"not below the start's ({start_r:.2f}), so the answer is the better reward "
+            f"agent too, and no b that it meets binds"
+        )
+    if lo < hi:
+        return f"b in ({lo:.2f}, {hi:.2f}] binds for the start and is met by the answer"
+    return (
+        f"no b binds for the start and is met by the answer, {margin:g} se from each: the "
+        f"answer's robust J_u less {margin:g} se ({hi:.2f}) is not above the start's plus "
+        f"{margin:g} se ({lo:.2f})"
+    )
+
+
 def _row(name: str, values) -> str:
     cells = " ".join(f"{float(e.value):9.2f} {float(e.se):6.2f}" for e in values)
     return f"{name:<22} {cells}"
@@ -210,21 +230,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'agent':<22} {'robust J_r':>9} {'se':>6} {'robust J_u':>9} {'se':>6}")
     print(_row("start", values[0]))
     print(_row("J_u-first answer", values[1]))
-    start_r, answer_r = float(values[0][0].value), float(values[1][0].value)
-    if answer_r >= start_r:
-        print(
-            f"no b binds for the agents known: the answer's robust J_r ({answer_r:.2f}) is "
-            f"not below the start's ({start_r:.2f}), so the answer is the better reward "
-            f"agent too, and no b that it meets binds"
-        )
-    elif lo < hi:
-        print(f"b in ({lo:.2f}, {hi:.2f}] binds for the start and is met by the answer")
-    else:
-        print(
-            f"no b binds for the start and is met by the answer, {args.margin:g} se from "
-            f"each: the answer's robust J_u less {args.margin:g} se ({hi:.2f}) is not above "
-            f"the start's plus {args.margin:g} se ({lo:.2f})"
-        )
+    if args.rounds:  # with no rounds the answer is the start: nothing to compare
+        print(verdict_line(values, lo, hi, args.margin))
     print("J_u-first answer: oracle_policy = " + str(answer.policy.vector().tolist()))
     result = {"start": values[0], "answer": values[1], "window": (lo, hi), "pi_star": None}
     if args.ledger_draws:
