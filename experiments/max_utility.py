@@ -81,34 +81,32 @@ def robust_values(task, policies: list, noise: CommonNoise, args, seed: int):
     return list(zip(*out, strict=True))
 
 
-def max_utility_search(task, start, noise: CommonNoise, args, gen) -> Oracle:
-    """The J_u-first search: ``args.rounds`` rounds of ``polish_pi_star`` from ``start``
-    at b = H + 1, which no agent meets (so the oracle's rule keeps the candidate of
-    largest robust J_u), on ``noise``. Returns the final incumbent."""
-    unreachable = float(task.horizon + 1)
+def polish_from(task, policy, b: float, noise: CommonNoise, rounds: int, args, gen) -> Oracle:
+    """``rounds`` rounds of ``polish_pi_star`` at ``b`` from ``policy`` on ``noise``
+    (``args``' candidates, step, best responses and margin), after scoring ``policy``
+    there as the first incumbent. Returns the final incumbent."""
+    kw = dict(br_restarts=args.br_restarts, generator=gen, margin=args.margin)
     first = score_candidates(
-        task,
-        [start],
-        adversary_policy(task),
-        unreachable,
-        noise,
-        ["start"],
-        args.br_restarts,
-        gen,
-        iters=args.br_iters,
+        task, [policy], adversary_policy(task), b, noise, ["start"], iters=args.br_iters, **kw
     )
     return polish_pi_star(
         task,
         first,
         adversary_policy(task),
         noise,
-        args.rounds,
+        rounds,
         candidates=args.candidates,
         step=args.step,
         br_iters=args.br_iters,
-        br_restarts=args.br_restarts,
-        generator=gen,
+        **kw,
     )
+
+
+def max_utility_search(task, start, noise: CommonNoise, args, gen) -> Oracle:
+    """The J_u-first search: ``args.rounds`` rounds of ``polish_pi_star`` from ``start``
+    at b = H + 1, which no agent meets (so the oracle's rule keeps the candidate of
+    largest robust J_u, whatever the margin), on ``noise``. Returns the final incumbent."""
+    return polish_from(task, start, float(task.horizon + 1), noise, args.rounds, args, gen)
 
 
 def binding_window(start_u: Estimate, answer_u: Estimate, margin: float) -> tuple[float, float]:
@@ -139,31 +137,7 @@ def constrained_polish(task, answer, b: float, args) -> Oracle:
     draw (seed ``args.seed + 4``)."""
     gen = torch.Generator().manual_seed(args.seed + 4)
     noise = CommonNoise.draw(task, args.particles, gen)
-    first = score_candidates(
-        task,
-        [answer],
-        adversary_policy(task),
-        b,
-        noise,
-        ["the J_u-first answer"],
-        args.br_restarts,
-        gen,
-        iters=args.br_iters,
-        margin=args.margin,
-    )
-    return polish_pi_star(
-        task,
-        first,
-        adversary_policy(task),
-        noise,
-        args.polish,
-        candidates=args.candidates,
-        step=args.step,
-        br_iters=args.br_iters,
-        br_restarts=args.br_restarts,
-        generator=gen,
-        margin=args.margin,
-    )
+    return polish_from(task, answer, b, noise, args.polish, args, gen)
 
 
 def verdict_line(values, lo: float, hi: float, margin: float) -> str:
