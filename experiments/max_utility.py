@@ -31,8 +31,8 @@ Run: ``python experiments/max_utility.py CONFIG [--rounds 12] [--candidates 6]
 [--particles 32] [--br-iters 60] [--br-restarts 4] [--step 0.5] [--margin 2] [--seed 0]
 [--b B --polish 6] [--ledger-draws K]`` (``--ledger-draws``: both agents' robust J_u on
 K draws of the config's own ledger protocol, to show how far one run's reading moves; the
-paper-code Pendulum, fast config: about a minute a round of 6
-candidates on one core).
+paper-code Pendulum, fast config: about 2 minutes a round of 6
+candidates on one core beside another job, 21-23 minutes for 10 rounds).
 """
 
 from __future__ import annotations
