@@ -38,7 +38,6 @@ candidates on one core beside another job, 21-23 minutes for 10 rounds).
 from __future__ import annotations
 
 import argparse
-import math
 
 import torch
 
@@ -174,7 +173,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--br-iters", type=int, default=60, help="best-response steps")
     parser.add_argument("--br-restarts", type=int, default=4, help="best-response starts")
     parser.add_argument("--step", type=float, default=0.5, help="the first round's sigma")
-    parser.add_argument("--margin", type=float, default=2.0, help="J_u's margin above b (se)")
+    parser.add_argument("--margin", type=float, default=2.0, help="se kept on each side of b")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws")
     parser.add_argument("--b", type=float, default=None, help="polish the answer for this b")
     parser.add_argument("--polish", type=int, default=6, help="rounds of the polish at --b")
@@ -230,7 +229,6 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"warning: this pi* is not robustly feasible {args.margin:g} se above b")
         print("oracle_policy = " + str(star.policy.vector().tolist()))
         result["pi_star"] = (star, check)
-    result["feasible_margin"] = math.nan if args.b is None else hi - args.b
     return result
 
 
