@@ -48,7 +48,7 @@ from gp_rhc.oracles import FEASIBILITY_TOLERANCE, Oracle, polish_pi_star, score_
 from gp_rhc.plotting import load_runs
 from gp_rhc.policies import Population, adversary_policy, agent_policy
 from gp_rhc.records import read_record
-from gp_rhc.solvers import best_responses
+from gp_rhc.solvers import robust_values
 
 
 @dataclass
@@ -119,25 +119,16 @@ def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: 
     the margin's paired standard error)."""
     pop = Population.of([policy for _, _, policy, _ in agents])
     noise = CommonNoise.draw(task, particles, torch.Generator().manual_seed(seed))
-    values, samples = [], None
-    for objective in ("J_r", "J_u"):
-        gen = torch.Generator().manual_seed(seed + 1)  # the same starts for both objectives
-        est, adversaries = best_responses(
-            task,
-            pop,
-            adversary_policy(task),
-            objective,
-            noise,
-            iters,
-            restarts=restarts,
-            generator=gen,
-        )
-        values.append([float(e.value) for e in est])
-        if objective == "J_r":  # each agent against its own reward best response, same draw
-            batch = noise.stacked(pop.K)
-            with torch.no_grad():
-                step = true_step(task, batch)
-                samples = rollout_sums(task, pop, Population.of(adversaries), step, batch)[0]
+    # the same best-response starts for both objectives
+    (R, adversaries), (U, _) = robust_values(
+        task, pop, adversary_policy(task), noise, iters, restarts, seed + 1
+    )
+    values = [[float(e.value) for e in R], [float(e.value) for e in U]]
+    # each agent against its own reward best response, same draw
+    batch = noise.stacked(pop.K)
+    with torch.no_grad():
+        step = true_step(task, batch)
+        samples = rollout_sums(task, pop, Population.of(adversaries), step, batch)[0]
     return [
         Scored(name, recorded, r, u, u >= b - FEASIBILITY_TOLERANCE, is_oracle, row)
         for (name, recorded, _, is_oracle), r, u, row in zip(agents, *values, samples, strict=True)

@@ -46,7 +46,7 @@ from gp_rhc.envs import make
 from gp_rhc.hallucination import CommonNoise
 from gp_rhc.oracles import Oracle, polish_pi_star, score_candidates
 from gp_rhc.policies import Population, adversary_policy, agent_policy
-from gp_rhc.solvers import Estimate, best_responses
+from gp_rhc.solvers import Estimate, robust_values
 
 
 def start_agent(cfg, task):
@@ -59,25 +59,14 @@ def start_agent(cfg, task):
     return policy, "ledger.oracle_policy"
 
 
-def robust_values(task, policies: list, noise: CommonNoise, args, seed: int):
-    """min_pibar J_r and min_pibar J_u of each of ``policies`` on one draw, best responses
-    of ``args.br_iters`` steps and ``args.br_restarts`` starts (the same starts for both
-    objectives): [(J_r, J_u)] as [`Estimate`][gp_rhc.solvers.Estimate] pairs."""
-    pop = Population.of(policies)
-    out = []
-    for objective in ("J_r", "J_u"):
-        est, _ = best_responses(
-            task,
-            pop,
-            adversary_policy(task),
-            objective,
-            noise,
-            args.br_iters,
-            restarts=args.br_restarts,
-            generator=torch.Generator().manual_seed(seed + 1),
-        )
-        out.append(est)
-    return list(zip(*out, strict=True))
+def robust_pairs(task, policies: list, noise: CommonNoise, iters: int, restarts: int, seed: int):
+    """[(robust J_r, robust J_u)] of each of ``policies`` on ``noise`` as
+    [`Estimate`][gp_rhc.solvers.Estimate] pairs, best responses of ``iters`` steps and
+    ``restarts`` starts from seed ``seed + 1`` ([`robust_values`][gp_rhc.solvers.robust_values])."""
+    (R, _), (U, _) = robust_values(
+        task, Population.of(policies), adversary_policy(task), noise, iters, restarts, seed + 1
+    )
+    return list(zip(R, U, strict=True))
 
 
 def polish_from(task, policy, b: float, noise: CommonNoise, rounds: int, args, gen) -> Oracle:
@@ -120,12 +109,13 @@ def ledger_spread(task, cfg, policies: list, draws: int, seed: int) -> torch.Ten
     own protocol (``ledger.eval_particles`` sequences, best responses of
     ``ledger.br_iters`` steps and ``ledger.br_restarts`` starts): how far the value a run's
     ledger reads for one agent moves from draw to draw, [draws, len(policies)]."""
-    protocol = argparse.Namespace(br_iters=cfg.ledger.br_iters, br_restarts=cfg.ledger.br_restarts)
     rows = []
     for d in range(draws):
         gen = torch.Generator().manual_seed(seed + 1000 + 2 * d)
         noise = CommonNoise.draw(task, cfg.ledger.eval_particles, gen)
-        values = robust_values(task, policies, noise, protocol, seed + 1000 + 2 * d)
+        values = robust_pairs(
+            task, policies, noise, cfg.ledger.br_iters, cfg.ledger.br_restarts, seed + 1000 + 2 * d
+        )
         rows.append([float(u.value) for _, u in values])
     return torch.tensor(rows, dtype=torch.float64)
 
@@ -196,7 +186,8 @@ def main(argv: list[str] | None = None) -> dict:
     gen = torch.Generator().manual_seed(args.seed)
     answer = max_utility_search(task, start, CommonNoise.draw(task, args.particles, gen), args, gen)
     held_out = CommonNoise.draw(task, args.particles, torch.Generator().manual_seed(args.seed + 2))
-    values = robust_values(task, [start, answer.policy], held_out, args, args.seed + 2)
+    protocol = (args.br_iters, args.br_restarts, args.seed + 2)
+    values = robust_pairs(task, [start, answer.policy], held_out, *protocol)
     lo, hi = binding_window(values[0][1], values[1][1], args.margin)
     print(f"start: {where}; {args.rounds} rounds of {args.candidates} candidates, J_u first")
     print(f"held-out draw of {args.particles} sequences (seed {args.seed + 2}):")
@@ -222,7 +213,7 @@ def main(argv: list[str] | None = None) -> dict:
         result["ledger_spread"] = spread
     if args.b is not None:
         star = constrained_polish(task, answer.policy, args.b, args)
-        check = robust_values(task, [star.policy], held_out, args, args.seed + 2)[0]
+        check = robust_pairs(task, [star.policy], held_out, *protocol)[0]
         met = float(check[1].value) - args.margin * float(check[1].se) >= args.b
         print(_row(f"pi* at b = {args.b:g}", check) + ("" if met else "  (misses b - margin se)"))
         if not met:

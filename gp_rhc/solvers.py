@@ -721,6 +721,25 @@ def best_responses(
     return [Estimate.of(J[j]) for j in js], [advs.member(j) for j in js]
 
 
+def robust_values(
+    task, policies, adversary: BoxPolicy, noise: CommonNoise, iters: int, restarts: int, seed: int
+) -> tuple[tuple[list[Estimate], list[BoxPolicy]], tuple[list[Estimate], list[BoxPolicy]]]:
+    """min_pibar J_r and min_pibar J_u (eqn:opt's two inner minima) of each member of a
+    [`Population`][gp_rhc.policies.Population] on one draw ``noise``:
+    [`best_responses`][gp_rhc.solvers.best_responses] of ``iters`` steps and ``restarts``
+    starts for each objective, both from a generator seeded ``seed`` (the same starts for
+    J_r and J_u). Returns ((estimates, adversaries) for J_r, the same for J_u)."""
+    out = []
+    for objective in ("J_r", "J_u"):
+        gen = torch.Generator().manual_seed(seed)
+        out.append(
+            best_responses(
+                task, policies, adversary, objective, noise, iters, restarts=restarts, generator=gen
+            )
+        )
+    return out[0], out[1]
+
+
 def _grid_argmin(task, policies, adversary, index: int, noise, points: int) -> torch.Tensor:
     """Each member's best adversary parameters on a grid of ``points`` values per
     parameter on [-4, 4] (exhaustive, one batched rollout), [K, P]."""
