@@ -30,7 +30,9 @@ then the verdict on b.
 Experiments: ``pendulum_paper_code`` (200 steps from random starts, b = 140 on the
 sigmoid utility the ledger scores; also the indicator of the logged cost) and
 ``pendulum`` (experiment 2a: 20 steps from upright, b = 14; its process noise, std
-0.005, is off here).
+0.005, is off here); ``pendulum_swingup200`` and ``pendulum_swingup200_random_start``
+(experiment 2a's height cost over 200 steps, b = 140, from the hanging start and from
+the paper code's random starts; ``experiments/pendulum/swingup200*.toml``).
 
 Run: ``python experiments/feasibility.py EXPERIMENT [--quick] [--bounds-only]``
 (``pendulum_paper_code`` about 40 minutes on one core, ``pendulum`` about 10;
@@ -58,6 +60,13 @@ EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J
     # grid too: the 200-step game costs about 15 minutes a value at 512 x 512)
     "pendulum_paper_code": (dict(variant="paper_code", smooth_cost=True), 140.0, False),
     "pendulum": (dict(horizon=20, s0=[0.0, 0.0], noise_std=0.0, b=14.0), 14.0, True),
+    # experiments/pendulum/swingup200*.toml: the height cost over 200 steps, b = 140
+    "pendulum_swingup200": (dict(horizon=200, noise_std=0.0, b=140.0), 140.0, False),
+    "pendulum_swingup200_random_start": (
+        dict(horizon=200, noise_std=0.0, b=140.0, random_start=True),
+        140.0,
+        False,
+    ),
 }
 
 

@@ -1100,3 +1100,34 @@ def test_max_utility_refuses_a_threshold_outside_zero_to_h(capsys):
         main(["tests/fixtures/tiny.toml", "--b", "6"])
     assert exit_.value.code == 2
     assert "--b 6.0: a threshold on J_u lies in [0, H = 5]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "experiment, config",
+    [
+        ("pendulum", "experiments/pendulum/run.toml"),
+        ("pendulum_paper_code", "experiments/pendulum_paper_code/run.toml"),
+        ("pendulum_swingup200", "experiments/pendulum/swingup200.toml"),
+        ("pendulum_swingup200_random_start", "experiments/pendulum/swingup200_random_start.toml"),
+    ],
+)
+def test_feasibility_checks_the_task_and_threshold_its_experiment_runs(experiment, config):
+    """feasibility.py's task for an experiment is the config's task with the process
+    noise off: the same threshold, horizon and start distribution, and the same f, r and
+    u to the bit on random (s, a, abar); a verdict on another b or start would be silent."""
+    from experiments.feasibility import EXPERIMENTS
+    from gp_rhc.config import load_config
+    from gp_rhc.envs import make
+
+    options, b, _ = EXPERIMENTS[experiment]
+    cfg = load_config(config)
+    ours, theirs = make("pendulum", **options), make(cfg.task, **cfg.task_options)
+    assert b == ours.b == cfg.b and ours.horizon == theirs.horizon and ours.noise_std == 0.0
+    for key in ("s0", "init_low", "init_high"):
+        assert torch.equal(getattr(ours, key), getattr(theirs, key)), key
+    g = torch.Generator().manual_seed(0)
+    s = (torch.rand(256, 2, generator=g, dtype=torch.float64) - 0.5) * torch.tensor([12.0, 16.0])
+    a = (torch.rand(256, 1, generator=g, dtype=torch.float64) - 0.5) * 4
+    abar = torch.rand(256, 2, generator=g, dtype=torch.float64) * 2 - 1
+    for fn in ("f", "r", "u"):
+        assert torch.equal(getattr(ours, fn)(s, a, abar), getattr(theirs, fn)(s, a, abar)), fn
