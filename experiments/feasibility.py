@@ -36,7 +36,8 @@ the paper code's random starts; ``experiments/pendulum/swingup200*.toml``).
 
 Run: ``python experiments/feasibility.py EXPERIMENT [--quick] [--bounds-only]``
 (``pendulum_paper_code`` about 40 minutes on one core, ``pendulum`` about 10;
-``--quick``: the two smallest grids, a minute or two; ``--bounds-only``: the
+``--quick``: the two smallest grids, a minute or two; ``--grids N [N ...]``: these grids
+(ascending; J_r on all but the finest, as by default); ``--bounds-only``: the
 fixed-adversary rows alone, minutes).
 """
 
@@ -85,7 +86,9 @@ def rows(
         for points in grids if game else []:
             v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
             out.append((f"game, {objective}", label, points, v.expected(task), s))
-        (tight, _), search = timed(tightest_speed_adversary, task, objective, grids[0] // 2)
+        # searched at half the smallest grid, at most 64 (a search at 512 takes too long)
+        search_points = min(grids[0] // 2, 64)
+        (tight, _), search = timed(tightest_speed_adversary, task, objective, search_points)
         adversaries = {
             "zero (no push)": speed_adversary(task),  # bounds the observation attack too
             "-tanh(10 thdot)": speed_adversary(task, weight=-10.0),  # against the motion
@@ -98,10 +101,12 @@ def rows(
     return out
 
 
-def main(name: str, quick: bool, levels: int, game: bool = True) -> None:
+def main(
+    name: str, quick: bool, levels: int, game: bool = True, grids: list[int] | None = None
+) -> None:
     torch.set_num_threads(1)
     options, b, finest_J_r = EXPERIMENTS[name]
-    grids = [64, 128] if quick else [128, 256, 512]
+    grids = grids or ([64, 128] if quick else [128, 256, 512])
     task = make("pendulum", **options)
     table = rows(task, "as the ledger scores", grids, ("J_u",), levels, game)
     table += rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels, game)
@@ -129,10 +134,15 @@ if __name__ == "__main__":
     parser.add_argument("--quick", action="store_true", help="the two smallest grids only")
     parser.add_argument("--levels", type=int, default=3, help="push levels per component")
     parser.add_argument(
+        "--grids", type=int, nargs="+", help="grid sizes, ascending (default 128 256 512)"
+    )
+    parser.add_argument(
         "--bounds-only",
         action="store_true",
         help="the fixed-adversary rows alone, no game values (they take most of the time) "
         "and no verdict",
     )
     args = parser.parse_args()
-    main(args.experiment, args.quick, args.levels, game=not args.bounds_only)
+    if args.grids and (args.quick or args.grids != sorted(set(args.grids)) or args.grids[0] < 16):
+        parser.error("--grids: distinct sizes of at least 16, ascending, and not with --quick")
+    main(args.experiment, args.quick, args.levels, game=not args.bounds_only, grids=args.grids)
