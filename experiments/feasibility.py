@@ -34,11 +34,11 @@ sigmoid utility the ledger scores; also the indicator of the logged cost) and
 (experiment 2a's height cost over 200 steps, b = 140, from the hanging start and from
 the paper code's random starts; ``experiments/pendulum/swingup200*.toml``).
 
-Run: ``python experiments/feasibility.py EXPERIMENT [--quick] [--bounds-only]``
-(``pendulum_paper_code`` about 40 minutes on one core, ``pendulum`` about 10;
-``--quick``: the two smallest grids, a minute or two; ``--grids N [N ...]``: these grids
-(ascending; J_r on all but the finest, as by default); ``--bounds-only``: the
-fixed-adversary rows alone, minutes).
+Run: ``python experiments/feasibility.py EXPERIMENT [--quick] [--grids N ...]
+[--bounds-only]`` (``pendulum_paper_code`` about 40 minutes on one core, ``pendulum``
+about 10, each swing-up about 20; ``--quick``: the two smallest grids, a minute or two;
+``--grids N [N ...]``: these grids, ascending, J_r on all but the finest as by default;
+``--bounds-only``: the fixed-adversary rows alone, minutes).
 """
 
 from __future__ import annotations
