@@ -80,12 +80,12 @@ def timed(fn, *args, **kw):
 def rows(
     task, label: str, grids: list[int], objectives: tuple[str, ...], levels: int, game: bool = True
 ):
-    """(value, utility, grid, mean over starts, seconds) per objective, kind and grid."""
-    out = []
-    for objective in objectives:
+    """Yield (value, utility, grid, mean over starts, seconds) per objective, kind and
+    grid, each as soon as it is computed; nothing for an empty ``grids``."""
+    for objective in objectives if grids else ():
         for points in grids if game else []:
             v, s = timed(game_value, task, objective, points, points, adversary_levels=levels)
-            out.append((f"game, {objective}", label, points, v.expected(task), s))
+            yield (f"game, {objective}", label, points, v.expected(task), s)
         # searched at half the smallest grid, at most 64 (a search at 512 takes too long)
         search_points = min(grids[0] // 2, 64)
         (tight, _), search = timed(tightest_speed_adversary, task, objective, search_points)
@@ -97,27 +97,36 @@ def rows(
         for name, adv in adversaries.items():
             for points in grids:
                 v, s = timed(fixed_adversary_value, task, adv, objective, points, points)
-                out.append((f"{name}, {objective}", label, points, v.expected(task), s))
-    return out
+                yield (f"{name}, {objective}", label, points, v.expected(task), s)
 
 
 def main(
     name: str, quick: bool, levels: int, game: bool = True, grids: list[int] | None = None
 ) -> None:
+    """Print the table row by row as each value is computed (a long run that stops keeps
+    what it printed), then the verdict on b at the finest grid."""
     torch.set_num_threads(1)
     options, b, finest_J_r = EXPERIMENTS[name]
     grids = grids or ([64, 128] if quick else [128, 256, 512])
     task = make("pendulum", **options)
-    table = rows(task, "as the ledger scores", grids, ("J_u",), levels, game)
-    table += rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels, game)
+    parts = [
+        rows(task, "as the ledger scores", grids, ("J_u",), levels, game),
+        rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels, game),
+    ]
     if options.get("smooth_cost"):
         logged = make("pendulum", **{**options, "smooth_cost": False})
-        table += rows(logged, "indicator (logged cost)", grids[:-1], ("J_u",), levels, game)
+        parts.append(rows(logged, "indicator (logged cost)", grids[:-1], ("J_u",), levels, game))
     print(f"{name}: mean over the start distribution, b = {b:g}, {levels} push levels\n")
     print("| value | utility | grid (angle x speed) | mean over starts | seconds |")
-    print("|---|---|---|---|---|")
-    for value, utility, points, mean, seconds in table:
-        print(f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |")
+    print("|---|---|---|---|---|", flush=True)
+    table = []
+    for row in (row for part in parts for row in part):
+        value, utility, points, mean, seconds = row
+        print(
+            f"| {value} | {utility} | {points} x {points} | {mean:.2f} | {seconds:.0f} |",
+            flush=True,
+        )
+        table.append(row)
     if not game:
         return
     finest = [row for row in table if row[2] == grids[-1] and row[1] == table[0][1]]
