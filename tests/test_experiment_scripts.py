@@ -1131,3 +1131,14 @@ def test_feasibility_checks_the_task_and_threshold_its_experiment_runs(experimen
     abar = torch.rand(256, 2, generator=g, dtype=torch.float64) * 2 - 1
     for fn in ("f", "r", "u"):
         assert torch.equal(getattr(ours, fn)(s, a, abar), getattr(theirs, fn)(s, a, abar)), fn
+
+
+def test_feasibility_on_one_grid_prints_its_rows_and_a_verdict(capsys):
+    """With one grid the J_r rows (all grids but the finest) are none: the J_u rows and
+    the verdict at that grid are still printed."""
+    from experiments.feasibility import main
+
+    main("pendulum_swingup200", quick=False, levels=3, grids=[16])
+    out = capsys.readouterr().out
+    assert "| game, J_u | as the ledger scores | 16 x 16 |" in out
+    assert "J_r" not in out and "b = 140 is" in out.splitlines()[-1]
