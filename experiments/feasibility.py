@@ -25,7 +25,9 @@ the process noise off, the mean over the experiment's start distribution of
   that attack exceeds the best Markov agent's J_u on the unattacked pendulum;
 
 each at several grid sizes (the change under refinement is the discretisation's error),
-then the verdict on b.
+then the verdict on b at the finest grid, and for the game value and the tightest bound
+whether b is clear of it by more than the last refinement's change (``edge_note``; "at
+the edge" where it is not: one more refinement could reverse the verdict).
 
 Experiments: ``pendulum_paper_code`` (200 steps from random starts, b = 140 on the
 sigmoid utility the ledger scores; also the indicator of the logged cost) and
@@ -129,12 +131,35 @@ def main(
         table.append(row)
     if not game:
         return
-    finest = [row for row in table if row[2] == grids[-1] and row[1] == table[0][1]]
+    ledger = [row for row in table if row[1] == table[0][1]]  # J_u as the ledger scores
+    finest = [row for row in ledger if row[2] == grids[-1]]
     game_u = next(mean for value, _, _, mean, _ in finest if value == "game, J_u")
-    bound = min(
-        mean for value, _, _, mean, _ in finest if value.endswith("J_u") and "game" not in value
-    )
-    print("\n" + feasibility_verdict(b, game_u, bound))
+    tight = min((row for row in finest if "game" not in row[0]), key=lambda row: row[3])
+    print("\n" + feasibility_verdict(b, game_u, tight[3]))
+    for label, name in (("game value", "game, J_u"), ("upper bound", tight[0])):
+        print(edge_note(b, label, [row[3] for row in ledger if row[0] == name]))
+
+
+def edge_note(b: float, label: str, values: list[float]) -> str:
+    """Whether b is clear of a value by more than its last change under refinement.
+
+    Args:
+        b: the threshold.
+        label: what the value is ("game value", "upper bound").
+        values: the value at each grid, coarsest first.
+
+    Returns:
+        A line saying b's margin to the value at the finest grid and that grid's change
+        from the one before; "at the edge" where the margin is not larger than the
+        change (one more refinement could move the value past b), and "not measured"
+        where there is one grid.
+    """
+    head = f"{label} {values[-1]:.2f}, minus b: {values[-1] - b:+.2f}"
+    if len(values) < 2:
+        return f"{head}; one grid, so its change under refinement is not measured"
+    change = values[-1] - values[-2]
+    edge = "at the edge: refine the grid" if abs(values[-1] - b) <= abs(change) else "clear"
+    return f"{head}; the last refinement moved it by {change:+.2f} ({edge})"
 
 
 if __name__ == "__main__":

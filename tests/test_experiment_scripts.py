@@ -1141,4 +1141,20 @@ def test_feasibility_on_one_grid_prints_its_rows_and_a_verdict(capsys):
     main("pendulum_swingup200", quick=False, levels=3, grids=[16])
     out = capsys.readouterr().out
     assert "| game, J_u | as the ledger scores | 16 x 16 |" in out
-    assert "J_r" not in out and "b = 140 is" in out.splitlines()[-1]
+    lines = out.splitlines()
+    assert "J_r" not in out and "b = 140 is" in lines[-3]
+    assert all("one grid, so its change under refinement is not measured" in x for x in lines[-2:])
+
+
+def test_a_verdict_within_the_last_refinements_change_is_at_the_edge():
+    """Hand-solved: 140.24 - 140 = 0.24 is within the last change 140.24 - 139.79 = 0.45,
+    so one more refinement could move the value past b; 173.90 - 140 = 33.9 is not
+    within 0.05; a margin equal to the change counts as at the edge."""
+    from experiments.feasibility import edge_note
+
+    assert edge_note(140.0, "game value", [132.41, 139.79, 140.24]).endswith(
+        "+0.24; the last refinement moved it by +0.45 (at the edge: refine the grid)"
+    )
+    assert edge_note(140.0, "upper bound", [173.85, 173.90]).endswith("(clear)")
+    assert "at the edge" in edge_note(10.0, "game value", [10.0, 11.0])  # margin = change
+    assert "at the edge" in edge_note(10.0, "game value", [12.0, 9.0])  # below b, falling
