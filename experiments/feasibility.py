@@ -59,15 +59,15 @@ from gp_rhc.value_iteration import (
     tightest_speed_adversary,
 )
 
-EXPERIMENTS = {  # name: (the experiment's task options with the noise off, b, J_r's finest
-    # grid too: the 200-step game costs about 15 minutes a value at 512 x 512)
-    "pendulum_paper_code": (dict(variant="paper_code", smooth_cost=True), 140.0, False),
-    "pendulum": (dict(horizon=20, s0=[0.0, 0.0], noise_std=0.0, b=14.0), 14.0, True),
+EXPERIMENTS = {  # name: (the experiment's task options with the noise off, whose b is the
+    # experiment's; J_r's finest grid too: the 200-step game costs about 15 minutes a value
+    # at 512 x 512)
+    "pendulum_paper_code": (dict(variant="paper_code", smooth_cost=True), False),  # b = 140
+    "pendulum": (dict(horizon=20, s0=[0.0, 0.0], noise_std=0.0, b=14.0), True),
     # experiments/pendulum/swingup200*.toml: the height cost over 200 steps, b = 140
-    "pendulum_swingup200": (dict(horizon=200, noise_std=0.0, b=140.0), 140.0, False),
+    "pendulum_swingup200": (dict(horizon=200, noise_std=0.0, b=140.0), False),
     "pendulum_swingup200_random_start": (
         dict(horizon=200, noise_std=0.0, b=140.0, random_start=True),
-        140.0,
         False,
     ),
 }
@@ -108,9 +108,10 @@ def main(
     """Print the table row by row as each value is computed (a long run that stops keeps
     what it printed), then the verdict on b at the finest grid."""
     torch.set_num_threads(1)
-    options, b, finest_J_r = EXPERIMENTS[name]
+    options, finest_J_r = EXPERIMENTS[name]
     grids = grids or ([64, 128] if quick else [128, 256, 512])
     task = make("pendulum", **options)
+    b = task.b
     parts = [
         rows(task, "as the ledger scores", grids, ("J_u",), levels, game),
         rows(task, "-", grids if finest_J_r else grids[:-1], ("J_r",), levels, game),

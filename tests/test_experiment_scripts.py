@@ -1119,10 +1119,10 @@ def test_feasibility_checks_the_task_and_threshold_its_experiment_runs(experimen
     from gp_rhc.config import load_config
     from gp_rhc.envs import make
 
-    options, b, _ = EXPERIMENTS[experiment]
+    options, _ = EXPERIMENTS[experiment]
     cfg = load_config(config)
     ours, theirs = make("pendulum", **options), make(cfg.task, **cfg.task_options)
-    assert b == ours.b == cfg.b and ours.horizon == theirs.horizon and ours.noise_std == 0.0
+    assert ours.b == cfg.b and ours.horizon == theirs.horizon and ours.noise_std == 0.0
     for key in ("s0", "init_low", "init_high"):
         assert torch.equal(getattr(ours, key), getattr(theirs, key)), key
     g = torch.Generator().manual_seed(0)
