@@ -120,8 +120,9 @@ def rescore(task, b: float, agents: list, particles: int, iters: int, restarts: 
     pop = Population.of([policy for _, _, policy, _ in agents])
     noise = CommonNoise.draw(task, particles, torch.Generator().manual_seed(seed))
     # the same best-response starts for both objectives
+    gen = torch.Generator().manual_seed(seed + 1)
     (R, adversaries), (U, _) = robust_values(
-        task, pop, adversary_policy(task), noise, iters, restarts, seed + 1
+        task, pop, adversary_policy(task), noise, iters, restarts, gen
     )
     values = [[float(e.value) for e in R], [float(e.value) for e in U]]
     # each agent against its own reward best response, same draw

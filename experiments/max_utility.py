@@ -63,8 +63,9 @@ def robust_pairs(task, policies: list, noise: CommonNoise, iters: int, restarts:
     """[(robust J_r, robust J_u)] of each of ``policies`` on ``noise`` as
     [`Estimate`][gp_rhc.solvers.Estimate] pairs, best responses of ``iters`` steps and
     ``restarts`` starts from seed ``seed + 1`` ([`robust_values`][gp_rhc.solvers.robust_values])."""
+    gen = torch.Generator().manual_seed(seed + 1)
     (R, _), (U, _) = robust_values(
-        task, Population.of(policies), adversary_policy(task), noise, iters, restarts, seed + 1
+        task, Population.of(policies), adversary_policy(task), noise, iters, restarts, gen
     )
     return list(zip(R, U, strict=True))
 

@@ -67,7 +67,7 @@ from gp_rhc.seeding import (
     WARMUP_STREAM,
     generator,
 )
-from gp_rhc.solvers import best_responses
+from gp_rhc.solvers import robust_values as solver_robust_values
 
 
 def oracle_record(
@@ -266,30 +266,19 @@ def robust_values(task, policies: list, start, noise: CommonNoise, cfg: RunConfi
     ledger's one evaluation protocol, used alike for pi_t and pi* (one batched best
     response per objective: the same noise, the same budget and the same starts for every
     policy, drawn from the generator state ``state``: ``start``, random draws, the box's
-    saturated corners and the grid argmin).
+    saturated corners and the grid argmin): [`solvers.robust_values`][gp_rhc.solvers.robust_values]
+    with the ledger's budget.
 
     Returns:
         Per policy, the pair of [`Estimate`][gp_rhc.hallucination.Estimate] (J_r, J_u).
     """
+    gen = torch.Generator()
+    gen.set_state(state)
     L = cfg.ledger
-    pop = Population.of(policies)
-    out = []
-    for objective in ("J_r", "J_u"):
-        gen = torch.Generator()
-        gen.set_state(state)
-        est, _ = best_responses(
-            task,
-            pop,
-            start,
-            objective,
-            noise,
-            iters=L.br_iters,
-            restarts=L.br_restarts,
-            generator=gen,
-            grid_points=L.grid_points,
-        )
-        out.append(est)
-    return list(zip(*out, strict=True))
+    (R, _), (U, _) = solver_robust_values(
+        task, Population.of(policies), start, noise, L.br_iters, L.br_restarts, gen, L.grid_points
+    )
+    return list(zip(R, U, strict=True))
 
 
 def regret_cause(regret: float, robust_J_u: float, b: float) -> str:

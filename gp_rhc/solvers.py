@@ -722,19 +722,36 @@ def best_responses(
 
 
 def robust_values(
-    task, policies, adversary: BoxPolicy, noise: CommonNoise, iters: int, restarts: int, seed: int
+    task,
+    policies,
+    adversary: BoxPolicy,
+    noise: CommonNoise,
+    iters: int,
+    restarts: int,
+    generator: torch.Generator,
+    grid_points: int = 0,
 ) -> tuple[tuple[list[Estimate], list[BoxPolicy]], tuple[list[Estimate], list[BoxPolicy]]]:
     """min_pibar J_r and min_pibar J_u (eqn:opt's two inner minima) of each member of a
     [`Population`][gp_rhc.policies.Population] on one draw ``noise``:
-    [`best_responses`][gp_rhc.solvers.best_responses] of ``iters`` steps and ``restarts``
-    starts for each objective, both from a generator seeded ``seed`` (the same starts for
-    J_r and J_u). Returns ((estimates, adversaries) for J_r, the same for J_u)."""
+    [`best_responses`][gp_rhc.solvers.best_responses] of ``iters`` steps, ``restarts``
+    starts and ``grid_points`` for each objective, each from a copy of ``generator``'s
+    state (the same starts for J_r and J_u; ``generator`` itself is not advanced).
+    Returns ((estimates, adversaries) for J_r, the same for J_u)."""
     out = []
     for objective in ("J_r", "J_u"):
-        gen = torch.Generator().manual_seed(seed)
+        gen = torch.Generator()
+        gen.set_state(generator.get_state())
         out.append(
             best_responses(
-                task, policies, adversary, objective, noise, iters, restarts=restarts, generator=gen
+                task,
+                policies,
+                adversary,
+                objective,
+                noise,
+                iters,
+                restarts=restarts,
+                generator=gen,
+                grid_points=grid_points,
             )
         )
     return out[0], out[1]
