@@ -3,14 +3,15 @@
     python experiments/summarize.py results/theory_rkhs > experiments/theory_rkhs/RESULTS.md
 
 One row per series (algorithm or variant): seeds, R_T and V_T at the last episode (mean
-and 95% interval over seeds), the fitted log-log slope of R_T, the last three episodes'
-robust reward and robust violation, the share of the last five episodes whose played
-pair violated the constraint (J_u < b), the mean coverage of the new transitions, the
-oracle's robust reward, the wall time of a run, and for each lemma the share of the
-audited episodes in which it held; where the runs record it, the share of episodes whose
-line 9 was flat in the agent (``line9_zero_gap``); for runs of 50 episodes or more, the rates table
-(measured exponents of R_T and V_T against thm:1's, ``gp_rhc.rates``) and each series'
-planner error. Every number is read from the runs' files.
+and 95% Student-t interval over seeds, as every ± of the tables), the fitted log-log
+slope of R_T, the last three episodes' robust reward and robust violation, the share of
+the last five episodes whose played pair violated the constraint (J_u < b), the mean
+coverage of the new transitions, the oracle's robust reward, the wall time of a run, and
+for each lemma the share of the audited episodes in which it held; where the runs record
+it, the share of episodes whose line 9 was flat in the agent (``line9_zero_gap``); for
+runs of 50 episodes or more, the rates table (measured exponents of R_T and V_T against
+thm:1's, ``gp_rhc.rates``) and each series' planner error. Every number is read from the
+runs' files.
 """
 
 from __future__ import annotations
@@ -26,20 +27,11 @@ import numpy as np
 from gp_rhc.audit import LEMMAS
 from gp_rhc.plotting import (
     group_runs,
+    interval_text,
     load_runs,
     oracle_infeasible_share,
     slope_text,
 )
-
-
-def _ci(values: list[float]) -> str:
-    v = np.array([x for x in values if math.isfinite(x)])
-    if v.size == 0:
-        return "unknown"
-    if v.size == 1:
-        return f"{v[0]:.3g}"
-    w = 1.96 * v.std(ddof=1) / math.sqrt(v.size)
-    return f"{v.mean():.3g} ± {w:.2g}"
 
 
 def lemma_shares(group) -> dict:
@@ -82,13 +74,16 @@ def oracle_cells(summaries: list[dict], group) -> str:
         beaten = f"{beaten} (and {noise} on their own draw only)"
     gap = [s.get("binding_gap", math.nan) for s in summaries]
     flag = "" if n_feasible == len(summaries) else " **(regret against the least-infeasible)**"
+    reward = interval_text([s["oracle_robust_reward"] or math.nan for s in summaries])
+    utility = interval_text([s.get("oracle_robust_utility", math.nan) for s in summaries])
+    gap_cell = interval_text([100 * g for g in gap]) + (
+        "%" if any(math.isfinite(g) for g in gap) else ""
+    )
     return (
-        f"| {_ci([s['oracle_robust_reward'] or math.nan for s in summaries])} "
-        f"| {_ci([s.get('oracle_robust_utility', math.nan) for s in summaries])} / {b:.3g} "
+        f"| {reward} | {utility} / {b:.3g} "
         f"| {n_feasible}/{len(summaries)}{flag}; misses b in "
         f"{100 * np.mean([oracle_infeasible_share(r) for r in group]):.0f}% of episodes "
-        f"| {_ci([100 * g for g in gap])}{'%' if any(math.isfinite(g) for g in gap) else ''} "
-        f"| {beaten} "
+        f"| {gap_cell} | {beaten} "
     )
 
 
@@ -258,18 +253,21 @@ def summarize(path: str | Path) -> str:
         oracle = [json.loads((r.folder / "summary.json").read_text()) for r in group]
         summaries += oracle
         lines.append(
-            f"| {label} | {len(group)} | {_ci([r.col('R_T')[-1] for r in group])} "
-            f"| {_ci([r.col('V_T')[-1] for r in group])} "
+            f"| {label} | {len(group)} | {interval_text([r.col('R_T')[-1] for r in group])} "
+            f"| {interval_text([r.col('V_T')[-1] for r in group])} "
             f"| {slope_text([r.col('R_T') for r in group])} "
-            f"| {_ci([r.col('robust_J_r')[-3:].mean() for r in group])} "
-            f"| {_ci([r.col('robust_violation')[-3:].mean() for r in group])} "
-            f"| {_ci([(r.col('violation')[-5:] > 0).mean() for r in group])} "
-            f"| {_ci([np.nanmean(r.col('coverage')) for r in group])} "
+            f"| {interval_text([r.col('robust_J_r')[-3:].mean() for r in group])} "
+            f"| {interval_text([r.col('robust_violation')[-3:].mean() for r in group])} "
+            f"| {interval_text([(r.col('violation')[-5:] > 0).mean() for r in group])} "
+            f"| {interval_text([np.nanmean(r.col('coverage')) for r in group])} "
             + oracle_cells(oracle, group)
-            + f"| {_ci([r.col('seconds').sum() for r in group])} |"
+            + f"| {interval_text([r.col('seconds').sum() for r in group])} |"
         )
         audits.append((label, lemma_shares(group)))
     lines += [
+        "",
+        "Each a ± w is the mean over seeds and the half-width of its 95% Student-t "
+        "interval, t_{0.975, k-1} s / sqrt(k) over k seeds (the figures' bands).",
         "",
         "Oracle: robust J_u of pi* against b; in how many runs b was feasible for it on its "
         "own solve's noise, and in what share of episodes it missed b on the fresh "

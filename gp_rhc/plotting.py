@@ -162,6 +162,23 @@ def mean_band(series: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndar
     return np.arange(1, n + 1), mean, band
 
 
+def interval_text(values: list[float]) -> str:
+    """The finite ``values`` (one per seed) as "mean ± half-width" of the 95% Student-t
+    interval of their mean, [`mean_band`][gp_rhc.plotting.mean_band]'s: a table's
+    interval is the figure's band.
+
+    Returns:
+        "unknown" where no value is finite; the value alone for one.
+    """
+    finite = [float(v) for v in values if math.isfinite(v)]
+    if not finite:
+        return "unknown"
+    if len(finite) == 1:
+        return f"{finite[0]:.3g}"
+    _, mean, band = mean_band([np.array([v]) for v in finite])
+    return f"{mean[0]:.3g} ± {band[0]:.2g}"
+
+
 def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
     """Slope of log R_T on log T with a 95% interval: per seed by least squares over the
     episodes with R_T > 0, then mean and Student-t interval over seeds; with one seed the

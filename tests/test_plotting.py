@@ -10,7 +10,7 @@ import pytest
 
 from gp_rhc.audit import AuditOptions, audit_run
 from gp_rhc.config import load_config
-from gp_rhc.plotting import fit_loglog_slope, mean_band, plot_all, slope_text
+from gp_rhc.plotting import fit_loglog_slope, interval_text, mean_band, plot_all, slope_text
 from gp_rhc.runner import run
 
 THEORY = Path(__file__).parent / "fixtures" / "rkhs_theory.toml"
@@ -66,6 +66,17 @@ def test_slope_text_tells_unknown_regret_from_an_unfittable_slope():
     assert slope_text([3 * T**0.5, 2 * T**0.5]).startswith("0.50 [")
     assert slope_text([np.full(20, np.nan)] * 2) == "unknown (no oracle)"
     assert slope_text([-T, -2 * T]) == "undefined (R_T > 0 in < 3 episodes)"
+
+
+def test_a_tables_interval_is_the_student_t_interval_of_its_seeds():
+    """The tables' "mean ± w" over k seeds is t_{0.975, k-1} s / sqrt(k), hand-solved: for
+    1, 2, ..., 5, s = sqrt(2.5) and t_{0.975, 4} = 2.7764 give w = 1.963 ("2"; the normal
+    1.96 would give 1.39, "1.4"); for 1 and 3 (a NaN seed dropped) s = sqrt(2) and
+    t_{0.975, 1} = tan(0.475 pi) give w = 12.7 ("13"; normal: "2")."""
+    assert interval_text([1.0, 2.0, 3.0, 4.0, 5.0]) == "3 ± 2"
+    assert interval_text([1.0, math.nan, 3.0]) == "2 ± 13"
+    assert interval_text([4.25]) == "4.25"
+    assert interval_text([math.nan, math.nan]) == "unknown"
 
 
 def test_mean_band_and_loglog_slope():

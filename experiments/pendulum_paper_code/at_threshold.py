@@ -28,7 +28,7 @@ import numpy as np
 
 from gp_rhc.algorithms.variants import variant
 from gp_rhc.metrics import violation
-from gp_rhc.plotting import RunData, group_runs, load_runs, mean_band
+from gp_rhc.plotting import RunData, group_runs, interval_text, load_runs
 
 
 def plays_with_b(algorithm: str) -> bool:
@@ -60,12 +60,6 @@ def scored(run: RunData, b: float) -> tuple[np.ndarray, np.ndarray]:
             "score it at its own b"
         )
     return violations_at(run.rows, b)
-
-
-def interval(values: list[float]) -> str:
-    """Mean and half-width of the 95% Student-t interval over seeds (``mean_band``)."""
-    _, mean, band = mean_band([np.array([v]) for v in values])
-    return f"{mean[0]:.3g} ± {band[0]:.2g}"
 
 
 def main() -> None:
@@ -103,7 +97,7 @@ def main() -> None:
     for label, group in group_runs(runs).items():
         robust = [scores[r.folder][0][-args.last :].mean() for r in group]
         V = [scores[r.folder][1][-1] for r in group]
-        print(f"| {label} | {len(group)} | {interval(robust)} | {interval(V)} |")
+        print(f"| {label} | {len(group)} | {interval_text(robust)} | {interval_text(V)} |")
 
 
 if __name__ == "__main__":
