@@ -182,10 +182,11 @@ def interval_text(values: list[float]) -> str:
 def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
     """Slope of log R_T on log T with a 95% interval: per seed by least squares over the
     episodes with R_T > 0, then mean and Student-t interval over seeds; with one seed the
-    least-squares standard error gives the interval. NaN when too few points."""
+    least-squares standard error of its n points gives it, t_{0.975, n-2} times it. NaN
+    when too few points."""
     from scipy import stats
 
-    slopes, ses = [], []
+    slopes, ses, points = [], [], []
     for R in series:
         T = np.arange(1, len(R) + 1, dtype=float)
         keep = np.isfinite(R) & (R > 0)
@@ -194,10 +195,12 @@ def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
         fit = stats.linregress(np.log(T[keep]), np.log(R[keep]))
         slopes.append(fit.slope)
         ses.append(fit.stderr)
+        points.append(int(keep.sum()))
     if not slopes:
         return math.nan, math.nan, math.nan
     if len(slopes) == 1:
-        return slopes[0], slopes[0] - 1.96 * ses[0], slopes[0] + 1.96 * ses[0]
+        w = stats.t.ppf(0.975, points[0] - 2) * ses[0]
+        return slopes[0], slopes[0] - w, slopes[0] + w
     m, sd = float(np.mean(slopes)), float(np.std(slopes, ddof=1))
     w = stats.t.ppf(0.975, len(slopes) - 1) * sd / math.sqrt(len(slopes))
     return m, m - w, m + w

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from gp_rhc.audit import AuditOptions, audit_run
 from gp_rhc.config import load_config
@@ -89,6 +90,12 @@ def test_mean_band_and_loglog_slope():
     slope, lo, hi = fit_loglog_slope([3 * T**0.5, 2 * T**0.5 * (1 + 0.01 * np.sin(T))])
     assert slope == pytest.approx(0.5, abs=0.01) and lo <= slope <= hi
     assert math.isnan(fit_loglog_slope([np.zeros(5)])[0])
+    # one seed of three positive points: the least-squares interval has n - 2 = 1 degree
+    # of freedom, so its half-width is tan(0.475 pi) = 12.706 standard errors, not 1.96
+    R = np.array([1.0, 3.0, 2.5])
+    slope, lo, hi = fit_loglog_slope([R])
+    se = stats.linregress(np.log([1.0, 2.0, 3.0]), np.log(R)).stderr
+    assert (hi - slope) / se == pytest.approx(math.tan(0.475 * math.pi)) and lo < slope
 
 
 def test_trajectory_figure_of_a_lane_merge(tmp_path):
