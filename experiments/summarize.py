@@ -57,6 +57,26 @@ def lemma_shares(group) -> dict:
     return out
 
 
+def robust_note(runs) -> str:
+    """How the robust columns were measured, from the runs' own ``ledger`` budget: a best
+    response searched by gradient steps from a few starts finds an upper bound on the
+    played agent's robust J (a lower bound on its robust violation), never the truth."""
+    budgets = sorted(
+        {
+            (L["br_iters"], L["br_restarts"], L["eval_particles"])
+            for L in (r.cfg["ledger"] for r in runs)
+        }
+    )
+    said = "; ".join(f"{i} steps × {k} starts on {n} noise sequences" for i, k, n in budgets)
+    return (
+        "Robust J_r, robust J_u and robust violation: each played agent against the ledger's "
+        f"best response ({said}; `ledger.br_iters`, `br_restarts`, `eval_particles`), an "
+        "upper bound on its robust J and a lower bound on its robust violation: a stronger "
+        "best response can lower the one and raise the other "
+        "(`experiments/ledger_check.py RUN` measures by how much)."
+    )
+
+
 def oracle_cells(summaries: list[dict], group) -> str:
     """The oracle's columns: robust J_r, robust J_u against b, feasible in how many runs
     (on its own solve's noise) and in what share of episodes it missed b on the fresh
@@ -268,6 +288,8 @@ def summarize(path: str | Path) -> str:
         "",
         "Each a ± w is the mean over seeds and the half-width of its 95% Student-t "
         "interval, t_{0.975, k-1} s / sqrt(k) over k seeds (the figures' bands).",
+        "",
+        robust_note(runs),
         "",
         "Oracle: robust J_u of pi* against b; in how many runs b was feasible for it on its "
         "own solve's noise, and in what share of episodes it missed b on the fresh "

@@ -51,6 +51,8 @@ def test_every_figure_renders_with_its_series(tmp_path):
     table = summarize_module().summarize(tmp_path)
     assert "| rhc_ucrl | 2 |" in table and "| transition_bind |" in table
     assert "| rhc_ucrl | 8/8 | 8/8 |" in table  # 2 seeds x 4 episodes, all held
+    # the robust columns name the fixture's own best-response budget ([ledger] there)
+    assert "best response (20 steps × 2 starts on 4 noise sequences;" in table
     # a run still playing (no summary.json yet) is named, not tabled beside the ended ones
     shutil.copytree(tmp_path / "s1", tmp_path / "s9")
     (tmp_path / "s9" / "summary.json").unlink()
