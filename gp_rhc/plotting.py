@@ -165,7 +165,7 @@ def mean_band(series: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndar
 def interval_text(values: list[float]) -> str:
     """The finite ``values`` (one per seed) as "mean ± half-width" of the 95% Student-t
     interval of their mean, [`mean_band`][gp_rhc.plotting.mean_band]'s: a table's
-    interval is the figure's band.
+    interval is the figure's band (theory/README.md choice 74).
 
     Returns:
         "unknown" where no value is finite; the value alone for one.
