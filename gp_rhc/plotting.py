@@ -175,8 +175,16 @@ def interval_text(values: list[float]) -> str:
         return "unknown"
     if len(finite) == 1:
         return f"{finite[0]:.3g}"
-    _, mean, band = mean_band([np.array([v]) for v in finite])
-    return f"{mean[0]:.3g} ± {band[0]:.2g}"
+    mean, half = seed_interval(finite)
+    return f"{mean:.3g} ± {half:.2g}"
+
+
+def seed_interval(values: list[float]) -> tuple[float, float]:
+    """Mean and half-width of the 95% Student-t interval of one value per seed:
+    [`mean_band`][gp_rhc.plotting.mean_band] of a one-episode series (half-width 0 for
+    one seed)."""
+    _, mean, band = mean_band([np.array([v]) for v in values])
+    return float(mean[0]), float(band[0])
 
 
 def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
@@ -186,23 +194,20 @@ def fit_loglog_slope(series: list[np.ndarray]) -> tuple[float, float, float]:
     when too few points."""
     from scipy import stats
 
-    slopes, ses, points = [], [], []
+    fits = []  # per seed: its least-squares fit and how many points it has
     for R in series:
         T = np.arange(1, len(R) + 1, dtype=float)
         keep = np.isfinite(R) & (R > 0)
         if keep.sum() < 3:
             continue
-        fit = stats.linregress(np.log(T[keep]), np.log(R[keep]))
-        slopes.append(fit.slope)
-        ses.append(fit.stderr)
-        points.append(int(keep.sum()))
-    if not slopes:
+        fits.append((stats.linregress(np.log(T[keep]), np.log(R[keep])), int(keep.sum())))
+    if not fits:
         return math.nan, math.nan, math.nan
-    if len(slopes) == 1:
-        w = stats.t.ppf(0.975, points[0] - 2) * ses[0]
-        return slopes[0], slopes[0] - w, slopes[0] + w
-    m, sd = float(np.mean(slopes)), float(np.std(slopes, ddof=1))
-    w = stats.t.ppf(0.975, len(slopes) - 1) * sd / math.sqrt(len(slopes))
+    if len(fits) == 1:
+        fit, n = fits[0]
+        slope, w = float(fit.slope), float(stats.t.ppf(0.975, n - 2) * fit.stderr)
+        return slope, slope - w, slope + w
+    m, w = seed_interval([fit.slope for fit, _ in fits])
     return m, m - w, m + w
 
 
